@@ -12,6 +12,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from swarm_env import jit
+
 Array = NDArray[np.float64]
 
 _TINY = 1e-12
@@ -182,7 +184,12 @@ def _shared_layout(q: Array, obstacles: Obstacles) -> Obstacles | None:
 
 def closest_point(q: Array, obstacles: Obstacles) -> tuple[Array, Array]:
     """Closest boundary point ``(*W, P, M, dim)`` and signed distance ``(*W, P, M)`` (negative inside)."""
-    return _closest_point(np.asarray(q), obstacles)
+    q = np.asarray(q)
+    if jit.enabled():
+        out = _closest_point_compiled(q, obstacles)
+        if out is not None:
+            return out
+    return _closest_point(q, obstacles)
 
 
 def _closest_point(q: Array, obstacles: Obstacles) -> tuple[Array, Array]:
@@ -216,3 +223,124 @@ def outward_normal(q: Array, closest: Array, sd: Array) -> Array:
     ok = norm > _TINY
     inv = np.maximum(norm, _TINY)
     return np.stack([np.where(ok, sign * c / inv, 0.0) for c in diff], axis=-1)
+
+
+# -- the compiled kernel -------------------------------------------------------------------------------
+# The numpy kernels above are its reference: the same operations in the same order per point and obstacle,
+# so both paths agree bit for bit (tests/test_compiled.py).
+
+
+def _closest_point_compiled(q: Array, obstacles: Obstacles) -> tuple[Array, Array] | None:
+    """:func:`closest_point` by the compiled kernel, or None where it does not apply (points and layouts
+    whose world dimensions neither match nor broadcast from one layout, polygons outside 2-D)."""
+    dim = q.shape[-1]
+    if q.ndim < 2 or obstacles.dim != dim or (obstacles.poly_vertices.shape[-3] and dim != 2):
+        return None
+    arrays = obstacles._arrays()
+    shared = _shared_layout(q, obstacles)
+    if shared is not None:
+        arrays = shared._arrays()
+    world = q.shape[:-2]
+    nw = arrays[1].ndim - 1
+    if nw == 0:  # one layout for every point
+        lead, per = (1,), [np.ascontiguousarray(a, dtype=np.float64)[None] for a in arrays]
+        pts = q.reshape(1, -1, dim)
+    elif world == arrays[1].shape[:-1]:
+        flat = int(np.prod(world))
+        per = [np.ascontiguousarray(a, dtype=np.float64).reshape(flat, *a.shape[nw:]) for a in arrays]
+        lead, pts = (flat,), q.reshape(flat, -1, dim)
+    else:
+        return None
+    pts = np.ascontiguousarray(pts, dtype=np.float64)
+    m = obstacles.count
+    closest = np.empty((*lead, pts.shape[1], m, dim))
+    sd = np.empty((*lead, pts.shape[1], m))
+    _closest_kernel(pts, *per, closest, sd)
+    return closest.reshape(*q.shape[:-1], m, dim), sd.reshape(*q.shape[:-1], m)
+
+
+@jit.kernel
+def _closest_kernel(q, sc, sr, bc, bh, brot, pv, closest, sd):  # pragma: no cover - compiled
+    # q (W, P, d); obstacle arrays (Wo, ...) with Wo = W, or 1 for one layout shared by all W.
+    W, P, d = q.shape
+    ms, mb, mp, nv = sr.shape[1], bh.shape[1], pv.shape[1], pv.shape[2]
+    diff = np.empty(d)
+    local = np.empty(d)
+    clamped = np.empty(d)
+    local_cp = np.empty(d)
+    for w in range(W):
+        wo = w if sr.shape[0] > 1 else 0
+        for p in range(P):
+            for m in range(ms):
+                s = 0.0
+                for k in range(d):
+                    diff[k] = q[w, p, k] - sc[wo, m, k]
+                    s = s + diff[k] * diff[k]  # 0.0 + x is x: the reference's c0*c0 + c1*c1 ...
+                dist = np.sqrt(s)
+                far = dist > _TINY
+                inv = max(dist, _TINY)
+                r = sr[wo, m]
+                for k in range(d):
+                    unit = diff[k] / inv if far else (1.0 if k == 0 else 0.0)
+                    closest[w, p, m, k] = sc[wo, m, k] + unit * r
+                sd[w, p, m] = dist - r
+            for mm in range(mb):
+                m = ms + mm
+                for k in range(d):
+                    diff[k] = q[w, p, k] - bc[wo, mm, k]
+                for i in range(d):
+                    acc = brot[wo, mm, 0, i] * diff[0]
+                    for j in range(1, d):
+                        acc = acc + brot[wo, mm, j, i] * diff[j]
+                    local[i] = acc
+                s = 0.0
+                for i in range(d):
+                    h = bh[wo, mm, i]
+                    clamped[i] = min(max(local[i], -h), h)
+                    g = local[i] - clamped[i]
+                    s = s + g * g
+                gap = np.sqrt(s)
+                inside = gap <= 0.0
+                axis = 0
+                face = bh[wo, mm, 0] - abs(local[0])
+                for i in range(1, d):
+                    depth = bh[wo, mm, i] - abs(local[i])
+                    if depth < face:
+                        axis, face = i, depth
+                for i in range(d):
+                    h = bh[wo, mm, i]
+                    if not inside:
+                        local_cp[i] = clamped[i]
+                    elif i == axis:
+                        local_cp[i] = h if local[i] >= 0.0 else -h
+                    else:
+                        local_cp[i] = local[i]
+                for i in range(d):
+                    acc = brot[wo, mm, i, 0] * local_cp[0]
+                    for j in range(1, d):
+                        acc = acc + brot[wo, mm, i, j] * local_cp[j]
+                    closest[w, p, m, i] = bc[wo, mm, i] + acc
+                sd[w, p, m] = -face if inside else gap
+            for mm in range(mp):
+                m = ms + mb + mm
+                x, y = q[w, p, 0], q[w, p, 1]
+                best, bx, by = np.inf, 0.0, 0.0
+                inside = True
+                for v in range(nv):
+                    ax, ay = pv[wo, mm, v, 0], pv[wo, mm, v, 1]
+                    nxt = v + 1 if v + 1 < nv else 0
+                    abx, aby = pv[wo, mm, nxt, 0] - ax, pv[wo, mm, nxt, 1] - ay
+                    len2 = abx * abx + aby * aby
+                    pax, pay = x - ax, y - ay
+                    t = min(max((pax * abx + pay * aby) / max(len2, _TINY), 0.0), 1.0)
+                    cx, cy = ax + t * abx, ay + t * aby
+                    ex, ey = x - cx, y - cy
+                    d2 = ex * ex + ey * ey
+                    if d2 < best:
+                        best, bx, by = d2, cx, cy
+                    if abx * pay - aby * pax < 0.0:
+                        inside = False
+                closest[w, p, m, 0] = bx
+                closest[w, p, m, 1] = by
+                dist = np.sqrt(best)
+                sd[w, p, m] = -dist if inside else dist

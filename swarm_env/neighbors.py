@@ -9,6 +9,9 @@ same pairs, distances and k nearest neighbours (tested), and forces summed over 
 
 A :class:`Neighbors` is built once per set of positions and answers several queries (contacts, repulsion,
 observations) from one distance matrix or one tree.
+
+The dense path has a compiled loop kernel (:mod:`swarm_env.jit`) that never builds the matrix; the numpy code is
+its reference (``tests/test_compiled_neighbors.py`` checks them equal bit for bit).
 """
 
 from __future__ import annotations
@@ -19,10 +22,15 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from swarm_env import jit
+
 #: The KD-tree path is used above this many agents per world, once the batch holds more than
 #: ``KDTREE_MIN_POINTS`` agents in all (crossovers measured on a 2-core Xeon, benchmarks/).
 KDTREE_THRESHOLD = 48
 KDTREE_MIN_POINTS = 128
+
+#: Above this many agents per world the numpy dense path selects the k nearest by a partition, not a full sort.
+_PARTITION_MIN_N = 16
 
 #: Relative enlargement of the tree's search radius; candidates are then filtered exactly.
 _SLACK = 1e-9
@@ -44,6 +52,95 @@ def take_rows(a: NDArray, idx: NDArray[np.intp]) -> NDArray:
     rows, n, tail = math.prod(lead), a.shape[len(lead)], a.shape[len(lead) + 1 :]
     flat_idx = idx.reshape(rows, k) + (np.arange(rows) * n)[:, None]
     return np.take(a.reshape(rows * n, *tail), flat_idx.reshape(-1), axis=0).reshape(*lead, k, *tail)
+
+
+# -- compiled dense path: the numpy code in Neighbors is the reference these kernels reproduce bit for bit ----
+@jit.scalar  # inlined into the kernels: the pairs kernel runs 2-3 times faster than with a call per distance
+def _distance(pos, b, i, j):  # pragma: no cover - compiled
+    # The dense matrix's arithmetic: c_k = x_i[k] - x_j[k], s = c_0 c_0, then s = s + c_k c_k, sqrt(s).
+    c = pos[b, i, 0] - pos[b, j, 0]
+    s = c * c
+    for a in range(1, pos.shape[2]):
+        c = pos[b, i, a] - pos[b, j, a]
+        s = s + c * c
+    return np.sqrt(s)
+
+
+@jit.kernel
+def _pairs_kernel(pos, radius):  # pragma: no cover - compiled
+    """Ordered pairs ``i != j`` with ``dist <= radius`` of ``pos`` ``(B, N, dim)``, in ``(b, i, j)`` order:
+    ``b, i, j`` ``(P,)``, ``diff = x_i - x_j`` ``(P, dim)``, ``dist`` ``(P,)``; counted first, then filled."""
+    B, N, dim = pos.shape
+    count = 0
+    for b in range(B):
+        for i in range(N):
+            for j in range(N):
+                if j != i and _distance(pos, b, i, j) <= radius:
+                    count += 1
+    ob = np.empty(count, np.intp)
+    oi = np.empty(count, np.intp)
+    oj = np.empty(count, np.intp)
+    diff = np.empty((count, dim))
+    dist = np.empty(count)
+    p = 0
+    for b in range(B):
+        for i in range(N):
+            for j in range(N):
+                if j == i:
+                    continue
+                d = _distance(pos, b, i, j)
+                if d <= radius:
+                    ob[p], oi[p], oj[p], dist[p] = b, i, j, d
+                    for a in range(dim):
+                        diff[p, a] = pos[b, i, a] - pos[b, j, a]
+                    p += 1
+    return ob, oi, oj, diff, dist
+
+
+@jit.scalar  # inlined, as _distance
+def _before(x, y):  # pragma: no cover - compiled
+    # numpy's sort order: x strictly before y, NaN after every number.
+    return x < y or (y != y and x == x)
+
+
+@jit.kernel
+def _k_nearest_kernel(pos, k, kk, radius):  # pragma: no cover - compiled
+    """Each agent's ``kk`` nearest agents (the first ``kk`` of a stable sort of its distance row with ``inf`` on
+    the diagonal, by insertion), masked by ``dist <= radius`` into ``idx`` ``(B, N, k)``, offsets ``x_j - x_i``
+    ``(B, N, k, dim)`` and ``mask`` ``(B, N, k)``."""
+    B, N, dim = pos.shape
+    idx = np.zeros((B, N, k), np.intp)
+    offsets = np.zeros((B, N, k, dim))
+    mask = np.zeros((B, N, k), np.bool_)
+    best_d = np.empty(kk)
+    best_j = np.empty(kk, np.intp)
+    for b in range(B):
+        for i in range(N):
+            m = 0
+            for j in range(N):
+                d = np.inf if j == i else _distance(pos, b, i, j)
+                # Insert after every entry that d does not strictly precede: ties keep the lower index first.
+                p = m
+                while p > 0 and _before(d, best_d[p - 1]):
+                    p -= 1
+                if p == kk:
+                    continue
+                last = m if m < kk else kk - 1
+                for q in range(last, p, -1):
+                    best_d[q] = best_d[q - 1]
+                    best_j[q] = best_j[q - 1]
+                best_d[p] = d
+                best_j[p] = j
+                if m < kk:
+                    m += 1
+            for p in range(kk):
+                if best_d[p] <= radius:
+                    j = best_j[p]
+                    idx[b, i, p] = j
+                    mask[b, i, p] = True
+                    for a in range(dim):
+                        offsets[b, i, p, a] = pos[b, j, a] - pos[b, i, a]
+    return idx, offsets, mask
 
 
 @dataclass(frozen=True)
@@ -129,9 +226,15 @@ class Neighbors:
         if N == 1:
             empty = np.zeros(0, np.intp)
             return Pairs(empty, empty, empty, np.zeros((0, dim)), np.zeros(0))
+        if not self.use_tree and jit.enabled():
+            return Pairs(*_pairs_kernel(np.ascontiguousarray(self.pos, dtype=np.float64), float(radius)))
         if not self.use_tree:
             comps, dist = self._dense_matrix()
-            b, i, j = np.nonzero(dist <= radius)
+            close = dist <= radius
+            if radius == math.inf:  # the inf diagonal would pass: an agent is not its own neighbour
+                n = np.arange(N)
+                close[:, n, n] = False
+            b, i, j = np.nonzero(close)
             diff = np.stack([c[b, i, j] for c in comps], axis=-1)
             return Pairs(b, i, j, diff, dist[b, i, j])
         tree = self._shifted_tree(radius)
@@ -150,25 +253,31 @@ class Neighbors:
     def k_nearest(self, k: int, radius: float) -> tuple[NDArray[np.intp], NDArray[np.float64], NDArray[np.bool_]]:
         """Indices ``(B, N, k)``, offsets ``x_j - x_i`` ``(B, N, k, dim)`` and a validity mask ``(B, N, k)`` of
         each agent's k nearest other agents within ``radius``, nearest first; missing ones have mask False,
-        index 0 and a zero offset. Among exactly equal distances the order is unspecified."""
+        index 0 and a zero offset. Exactly equal distances come lower index first on the dense path; the tree's
+        order among them is unspecified."""
         B, N, dim = self.B, self.N, self.dim
         if k == 0 or N == 1:
             return (np.zeros((B, N, k), np.intp), np.zeros((B, N, k, dim)), np.zeros((B, N, k), bool))
         kk = min(k, N - 1)
+        if not self.use_tree and jit.enabled():
+            return _k_nearest_kernel(np.ascontiguousarray(self.pos, dtype=np.float64), k, kk, float(radius))
         flat = self.pos.reshape(B * N, dim)
         axes = [np.ascontiguousarray(flat[:, a]) for a in range(dim)]  # (B * N,) each
         if not self.use_tree:
             _, dist = self._dense_matrix()
-            if kk == N - 1:
-                # Every other agent is kept: one sort of the row (the inf diagonal sorts last), no partition.
+            # The first kk of a stable sort of the row (the inf diagonal sorts last): equal distances keep the
+            # lower index first, a definite order that the compiled kernel reproduces.
+            idx = None
+            if kk < N - 1 and N > _PARTITION_MIN_N:
+                # Faster on long rows: the agents within the kk-th smallest distance, in index order, when that
+                # is exactly kk of them in every row (no tie at the boundary leaves a choice), sorted stably.
+                close = dist <= np.partition(dist, kk - 1, axis=-1)[..., kk - 1 : kk]
+                if np.count_nonzero(close) == B * N * kk:
+                    idx = np.nonzero(close)[-1].reshape(B, N, kk)
+                    idx = take_rows(idx, np.argsort(take_rows(dist, idx), axis=-1, kind="stable"))
+            if idx is None:
                 idx = np.argsort(dist, axis=-1, kind="stable")[..., :kk]
-                d = take_rows(dist, idx)
-            else:
-                idx = np.argpartition(dist, kk - 1, axis=-1)[..., :kk]
-                d = take_rows(dist, idx)
-                order = np.argsort(d, axis=-1, kind="stable")
-                idx = take_rows(idx, order)
-                d = take_rows(d, order)
+            d = take_rows(dist, idx)
             neighbour = idx + (np.arange(B) * N)[:, None, None]  # flat index of each neighbour
         else:
             tree = self._shifted_tree(radius)

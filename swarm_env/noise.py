@@ -12,10 +12,12 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
+from swarm_env import jit
+
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _M1 = np.uint64(0xBF58476D1CE4E5B9)
 _M2 = np.uint64(0x94D049BB133111EB)
-_S30, _S27, _S31 = np.uint64(30), np.uint64(27), np.uint64(31)
+_S30, _S27, _S31, _S11 = np.uint64(30), np.uint64(27), np.uint64(31), np.uint64(11)
 
 
 def splitmix64(x: NDArray[np.uint64]) -> NDArray[np.uint64]:
@@ -33,6 +35,16 @@ def _splitmix64(x: NDArray[np.uint64]) -> NDArray[np.uint64]:
     return z ^ (z >> _S31)
 
 
+def unit_interval(bits: NDArray[np.uint64]) -> NDArray[np.float64]:
+    """The top 53 bits of a hash as a uniform sample in (0, 1] (arrays, or scalars in kernels)."""
+    return (np.float64(bits >> _S11) + 1.0) * (1.0 / 9007199254740992.0)
+
+
+def box_muller(u1: NDArray[np.float64], u2: NDArray[np.float64]) -> NDArray[np.float64]:
+    """A standard normal sample from two uniform ones in (0, 1]."""
+    return np.sqrt(-2.0 * np.log(u1)) * np.cos(2.0 * np.pi * u2)
+
+
 def gaussian(
     keys: NDArray[np.uint64], step: NDArray[np.int64], shape: tuple[int, ...], stream: int = 0
 ) -> NDArray[np.float64]:
@@ -42,8 +54,22 @@ def gaussian(
         base = splitmix64(
             keys.astype(np.uint64) ^ splitmix64(step.astype(np.uint64) * np.uint64(4) + np.uint64(stream))
         )
-        bits = _splitmix64(base[:, None] + np.arange(2 * n, dtype=np.uint64))
-    uniform = ((bits >> np.uint64(11)).astype(np.float64) + 1.0) * (1.0 / 9007199254740992.0)  # (0, 1]
-    u1, u2 = uniform[:, :n], uniform[:, n:]
-    z = np.sqrt(-2.0 * np.log(u1)) * np.cos(2.0 * np.pi * u2)
-    return z.reshape(len(keys), *shape)
+        if jit.enabled():
+            uniform = np.empty((len(keys), 2 * n))
+            _uniform_kernel(base, uniform)
+        else:
+            uniform = unit_interval(_splitmix64(base[:, None] + np.arange(2 * n, dtype=np.uint64)))
+    # numpy's vectorised log and cos stay on both paths (compiled scalar libm calls are no faster).
+    return box_muller(uniform[:, :n], uniform[:, n:]).reshape(len(keys), *shape)
+
+
+_splitmix64_scalar = jit.scalar(_splitmix64)
+_unit_interval = jit.scalar(unit_interval)
+
+
+@jit.kernel
+def _uniform_kernel(base, out):  # pragma: no cover - compiled
+    # Element e of world b is the hash of base[b] + e, as gaussian() draws it on the numpy path.
+    for b in range(out.shape[0]):
+        for e in range(out.shape[1]):
+            out[b, e] = _unit_interval(_splitmix64_scalar(base[b] + np.uint64(e)))

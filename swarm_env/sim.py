@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from swarm_env import noise
+from swarm_env import jit, noise
 from swarm_env.config import ScenarioConfig
 from swarm_env.fields import Field, make_field
 from swarm_env.fields.escape import EscapeParams, EscapeState, escape_force
@@ -65,6 +65,10 @@ class SwarmSim:
         B, N, dim = self.B, self.N, self.dim
         self.low = np.asarray(config.domain_low)
         self.high = np.asarray(config.domain_high)
+        # The domain's per-axis vectors as full (B, N, dim) arrays: numpy is slow to broadcast a tiny last axis.
+        mid, half = 0.5 * (self.high + self.low), 0.5 * (self.high - self.low)
+        full = {"low": self.low, "high": self.high, "mid": mid, "half": half}
+        self._full = {k: np.ascontiguousarray(np.broadcast_to(v, (B, N, dim))) for k, v in full.items()}
         # Per-world layout (overwritten at reset when a sampler is given).
         self.starts = np.broadcast_to(np.asarray(config.starts, float), (B, N, dim)).copy()
         self.base_goals = np.zeros((B, N, dim))
@@ -217,7 +221,9 @@ class SwarmSim:
             agent[pairs.b, pairs.i] = True
         if self.obstacles.count:
             sd = self._geometry()[1] if pos is self.pos else closest_point(pos, self.obstacles)[1]
-            obstacle = np.any(sd < r, axis=-1)
+            obstacle = sd[..., 0] < r
+            for m in range(1, sd.shape[-1]):  # not np.any(axis=-1): several times slower over a short axis
+                obstacle |= sd[..., m] < r
         else:
             obstacle = np.zeros((self.B, self.N), bool)
         return agent, obstacle
@@ -288,11 +294,12 @@ class SwarmSim:
 
     def _boundary(self, pos: Array) -> Array:
         if self.config.boundary == "clip":
-            return np.minimum(np.maximum(pos, self.low), self.high)  # np.clip's formula, without its wrapper
-        span = self.high - self.low
+            return np.minimum(np.maximum(pos, self._full["low"]), self._full["high"])  # np.clip's formula
+        low = self._full["low"]
+        span = self._full["high"] - low
         # Reflect: fold the coordinate into [low, high] with period 2 * span.
-        rel = np.mod(pos - self.low, 2 * span)
-        return self.low + np.where(rel > span, 2 * span - rel, rel)
+        rel = np.mod(pos - low, 2 * span)
+        return low + np.where(rel > span, 2 * span - rel, rel)
 
     # -- observations ----------------------------------------------------------------------------------
     @property
@@ -303,10 +310,8 @@ class SwarmSim:
     def observe(self) -> NDArray[np.float32]:
         """Every agent's local observation ``(B, N, obs_dim)`` float32 (layout in ``SwarmEnv``'s docstring)."""
         c = self.config
-        half = 0.5 * (self.high - self.low)
-        mid = 0.5 * (self.high + self.low)
         parts = [
-            (self.pos - mid) / half,
+            (self.pos - self._full["mid"]) / self._full["half"],
             self.vel / c.speed_cap,
             self.goal - self.pos,
             np.minimum(np.maximum(self.force, -c.speed_cap), c.speed_cap),  # np.clip's formula
@@ -326,22 +331,31 @@ class SwarmSim:
         return out
 
     def _obstacle_obs(self) -> tuple[Array, Array]:
+        """Offsets ``(B, N, k * dim)`` to the closest points of each agent's k nearest obstacles within the
+        sensing radius (zero where none) and their mask ``(B, N, k)``; nearest first, ties by obstacle order."""
         c, B, N, d = self.config, self.B, self.N, self.dim
         k = c.k_obstacles
-        offsets = np.zeros((B, N, k, d))
-        mask = np.zeros((B, N, k))
-        if self.obstacles.count:
-            closest, sd = self._geometry()
-            m = self.obstacles.count
-            kk = min(k, m)
-            sd = np.ascontiguousarray(sd)
-            # Flat indices of each agent's kk nearest obstacles; gathered axis by axis (fast, same values).
-            nearest = np.argsort(sd, axis=-1, kind="stable")[..., :kk] + (np.arange(B * N) * m).reshape(B, N, 1)
-            seen = np.take(sd, nearest) <= c.sensing_radius
-            for j in range(d):
-                near = np.take(np.ascontiguousarray(closest[..., j]), nearest) - self.pos[..., j, None]
-                offsets[:, :, :kk, j] = np.where(seen, near, 0.0)
-            mask[:, :, :kk] = seen
+        if not self.obstacles.count:
+            return np.zeros((B, N, k * d)), np.zeros((B, N, k))
+        closest, sd = self._geometry()
+        if jit.enabled():
+            offsets, mask = np.empty((B, N, k, d)), np.empty((B, N, k))
+            _obstacle_obs_kernel(
+                np.ascontiguousarray(closest), np.ascontiguousarray(sd), self.pos, float(c.sensing_radius),
+                offsets, mask,
+            )
+            return offsets.reshape(B, N, -1), mask
+        offsets, mask = np.zeros((B, N, k, d)), np.zeros((B, N, k))
+        m = self.obstacles.count
+        kk = min(k, m)
+        sd = np.ascontiguousarray(sd)
+        # Flat indices of each agent's kk nearest obstacles; gathered axis by axis (fast, same values).
+        nearest = np.argsort(sd, axis=-1, kind="stable")[..., :kk] + (np.arange(B * N) * m).reshape(B, N, 1)
+        seen = np.take(sd, nearest) <= c.sensing_radius
+        for j in range(d):
+            near = np.take(np.ascontiguousarray(closest[..., j]), nearest) - self.pos[..., j, None]
+            offsets[:, :, :kk, j] = np.where(seen, near, 0.0)
+        mask[:, :, :kk] = seen
         return offsets.reshape(B, N, -1), mask
 
     def repulsive_force(self) -> Array:
@@ -353,3 +367,29 @@ class SwarmSim:
         if not self.obstacles.count:
             return np.full((self.B, self.N), np.inf)
         return self._geometry()[1].min(axis=-1)
+
+
+@jit.kernel
+def _obstacle_obs_kernel(closest, sd, pos, radius, offsets, mask):  # pragma: no cover - compiled
+    # SwarmSim._obstacle_obs per agent: a stable selection of the kk smallest signed distances, then masking.
+    B, N, M, d = closest.shape
+    k = mask.shape[2]
+    kk = min(k, M)
+    order = np.empty(kk, np.int64)
+    for b in range(B):
+        for i in range(N):
+            filled = 0
+            for m in range(M):  # insertion into the sorted prefix; strict < keeps the earlier obstacle on ties
+                if filled == kk and not sd[b, i, m] < sd[b, i, order[kk - 1]]:
+                    continue
+                at = filled if filled < kk else kk - 1
+                while at > 0 and sd[b, i, m] < sd[b, i, order[at - 1]]:
+                    order[at] = order[at - 1]
+                    at -= 1
+                order[at] = m
+                filled = min(filled + 1, kk)
+            for s in range(k):
+                seen = s < kk and sd[b, i, order[s]] <= radius
+                mask[b, i, s] = 1.0 if seen else 0.0
+                for j in range(d):
+                    offsets[b, i, s, j] = closest[b, i, order[s], j] - pos[b, i, j] if seen else 0.0

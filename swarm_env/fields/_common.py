@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from swarm_env.geometry import Obstacles, closest_point, outward_normal
+from swarm_env import jit
+from swarm_env.geometry import _TINY, Obstacles, closest_point, outward_normal
 from swarm_env.neighbors import norm
 
 Array = NDArray[np.float64]
@@ -41,8 +42,7 @@ def capped_khatib_potential(
 ) -> Array:
     """Quadratic-then-conic attraction (``gain``, ``switch``) plus Khatib repulsion ``(*W, P)``."""
     _, dist = goal_offset(q, goal)
-    u_rep, _ = khatib_repulsion(q, obstacles, k_rep, influence, floor)
-    return quadratic_conic_potential(dist, gain, switch) + u_rep
+    return quadratic_conic_potential(dist, gain, switch) + khatib_potential(q, obstacles, k_rep, influence, floor)
 
 
 def capped_khatib_force(
@@ -51,30 +51,78 @@ def capped_khatib_force(
 ) -> Array:
     """``-grad`` of :func:`capped_khatib_potential` ``(*W, P, dim)``."""
     diff, dist = goal_offset(q, goal)
-    _, f_rep = khatib_repulsion(q, obstacles, k_rep, influence, floor, geometry)
+    f_rep = khatib_force(q, obstacles, k_rep, influence, floor, geometry)
     return quadratic_conic_force(diff, dist, gain, switch) + f_rep
 
 
-def khatib_repulsion(
+def khatib_terms(sd: Array, gain: float, influence: float, floor: float) -> tuple[Array, Array]:
+    """Khatib's potential 1/2 gain (1/d - 1/influence)^2 and force magnitude gain (1/d - 1/influence) / d^2
+    per obstacle, d = max(sd, floor), zero beyond ``influence``; ``sd`` an array or (in kernels) a scalar.
+
+    On the floor the distance no longer changes with q, so U is flat there: the magnitude is not U's
+    derivative but the floor's, so that an agent inside an obstacle is still pushed out at full strength.
+    """
+    d = np.maximum(sd, floor)
+    inv = (1.0 / d - 1.0 / influence) * (sd <= influence)  # not np.where: it allocates on numba scalars
+    return 0.5 * gain * inv**2, gain * inv / d**2
+
+
+_khatib_terms = jit.scalar(khatib_terms)
+
+
+def khatib_potential(q: Array, obstacles: Obstacles, gain: float, influence: float, floor: float) -> Array:
+    """Khatib's repulsive potential ``(*W, P)`` summed over obstacles (signed distances from ``closest_point``)."""
+    if obstacles.count == 0:
+        return np.zeros(q.shape[:-1])
+    return np.sum(khatib_terms(closest_point(q, obstacles)[1], gain, influence, floor)[0], axis=-1)
+
+
+def khatib_force(
     q: Array, obstacles: Obstacles, gain: float, influence: float, floor: float,
     geometry: tuple[Array, Array] | None = None,
-) -> tuple[Array, Array]:
-    """Khatib's repulsive potential ``(...,P)`` and force ``(...,P,dim)`` summed over obstacles.
-
-    U_i = 1/2 gain (1/d_i - 1/influence)^2 for d_i <= influence, with d_i the signed distance floored at
-    ``floor`` (inside an obstacle the force pushes out along the outward normal at full strength).
-    ``geometry`` is ``closest_point(q, obstacles)`` when the caller has it already.
-    """
+) -> Array:
+    """Khatib's repulsive force ``(*W, P, dim)``: the sum over obstacles of the magnitude of :func:`khatib_terms`
+    along the outward normal. ``geometry`` is ``closest_point(q, obstacles)`` when the caller has it already."""
+    q = np.asarray(q, dtype=np.float64)
     if obstacles.count == 0:
-        return np.zeros(q.shape[:-1]), np.zeros(q.shape)
+        return np.zeros(q.shape)
     closest, sd = closest_point(q, obstacles) if geometry is None else geometry
-    d = np.maximum(sd, floor)
-    active = sd <= influence
-    inv = np.where(active, 1.0 / d - 1.0 / influence, 0.0)
-    potential = 0.5 * gain * np.sum(inv**2, axis=-1)
+    if jit.enabled():
+        dim, m = q.shape[-1], sd.shape[-1]
+        out = np.empty(q.shape)
+        flat_closest = np.ascontiguousarray(closest, dtype=np.float64).reshape(-1, m, dim)
+        flat_sd = np.ascontiguousarray(sd, dtype=np.float64).reshape(-1, m)
+        _khatib_force_kernel(
+            np.ascontiguousarray(q).reshape(-1, dim), flat_closest, flat_sd, float(gain), float(influence),
+            float(floor), out.reshape(-1, dim),
+        )
+        return out
+    _, magnitude = khatib_terms(sd, gain, influence, floor)
     normal = outward_normal(q, closest, sd)
-    # On the floor the distance no longer changes with q, so U is flat there: no force from the
-    # derivative, but we still push out at the floor's magnitude so penetration is resolved.
-    magnitude = gain * inv / d**2
-    force = np.sum(magnitude[..., None] * normal, axis=-2)
-    return potential, force
+    # Summed obstacle by obstacle, in order: the order the compiled kernel adds in.
+    force = magnitude[..., 0, None] * normal[..., 0, :]
+    for k in range(1, sd.shape[-1]):
+        force = force + magnitude[..., k, None] * normal[..., k, :]
+    return force
+
+
+@jit.kernel
+def _khatib_force_kernel(q, closest, sd, gain, influence, floor, out):  # pragma: no cover - compiled
+    # q (P, d), closest (P, M, d), sd (P, M) -> out (P, d); outward_normal's formula per point and obstacle.
+    n_pts, m_obs, d = closest.shape
+    diff = np.empty(d)
+    for p in range(n_pts):
+        for k in range(d):
+            out[p, k] = 0.0
+        for m in range(m_obs):
+            s = 0.0
+            for k in range(d):
+                diff[k] = q[p, k] - closest[p, m, k]
+                s = s + diff[k] * diff[k]
+            norm_pm = np.sqrt(s)
+            sign = -1.0 if sd[p, m] < 0.0 else 1.0
+            inv = max(norm_pm, _TINY)
+            _, magnitude = _khatib_terms(sd[p, m], gain, influence, floor)
+            for k in range(d):
+                normal = sign * diff[k] / inv if norm_pm > _TINY else 0.0
+                out[p, k] = out[p, k] + magnitude * normal if m else magnitude * normal

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from swarm_env.fields import Geometry
-from swarm_env.fields._common import DIST_FLOOR, Array, goal_offset, khatib_repulsion
+from swarm_env.fields._common import DIST_FLOOR, Array, goal_offset, khatib_force, khatib_potential
 from swarm_env.geometry import Obstacles
 from swarm_env.validation import require_positive
 
@@ -52,14 +52,14 @@ def attractive_force(diff: Array, dist: Array, params: Params) -> Array:
 def potential(q: Array, goal: Array, obstacles: Obstacles, params: Params) -> Array:
     """Total potential ``(*W, P)`` at points ``q`` ``(*W, P, dim)`` with goals ``(*W, P, dim)``."""
     _, dist = goal_offset(q, goal)
-    u_rep, _ = khatib_repulsion(q, obstacles, params.k_rep, params.d0, params.dist_floor)
+    u_rep = khatib_potential(q, obstacles, params.k_rep, params.d0, params.dist_floor)
     return attractive_potential(dist, params) + u_rep
 
 
 def force(q: Array, goal: Array, obstacles: Obstacles, params: Params, geometry: Geometry = None) -> Array:
     """Total force ``-grad U`` ``(*W, P, dim)``."""
     diff, dist = goal_offset(q, goal)
-    _, f_rep = khatib_repulsion(q, obstacles, params.k_rep, params.d0, params.dist_floor, geometry)
+    f_rep = khatib_force(q, obstacles, params.k_rep, params.d0, params.dist_floor, geometry)
     return attractive_force(diff, dist, params) + f_rep
 
 
@@ -67,4 +67,4 @@ def repulsive_force(
     q: Array, goal: Array, obstacles: Obstacles, params: Params, geometry: Geometry = None
 ) -> Array:
     """The obstacles' share of the force ``(*W, P, dim)``."""
-    return khatib_repulsion(q, obstacles, params.k_rep, params.d0, params.dist_floor, geometry)[1]
+    return khatib_force(q, obstacles, params.k_rep, params.d0, params.dist_floor, geometry)

@@ -11,7 +11,7 @@ import math
 from dataclasses import dataclass
 
 from swarm_env.fields import Geometry
-from swarm_env.fields._common import Array, capped_khatib_force, capped_khatib_potential, khatib_repulsion
+from swarm_env.fields._common import Array, capped_khatib_force, capped_khatib_potential, khatib_force
 from swarm_env.geometry import Obstacles
 from swarm_env.validation import require_positive
 
@@ -57,4 +57,4 @@ def repulsive_force(
     q: Array, goal: Array, obstacles: Obstacles, params: Params, geometry: Geometry = None
 ) -> Array:
     """The obstacles' share of the force ``(*W, P, dim)`` (seed 002 plots it over time)."""
-    return khatib_repulsion(q, obstacles, params.k_rep, params.d0, params.dist_floor, geometry)[1]
+    return khatib_force(q, obstacles, params.k_rep, params.d0, params.dist_floor, geometry)

@@ -1,0 +1,66 @@
+"""The switch between compiled kernels (numba) and the numpy reference path.
+
+The hot loops of a step (closest points, obstacle repulsion, neighbours, noise, observations) have a
+numba kernel beside their numpy implementation. The numpy function is the reference: it defines the
+formula, it runs when numba is absent or switched off, and ``tests/test_compiled.py`` checks every kernel
+against it. Formulas that both paths evaluate (a force magnitude, a hash) are written once, in operators
+and numpy ufuncs that work on arrays and on numba scalars alike, and compiled with :func:`scalar`.
+
+``SWARM_APF_JIT=0`` in the environment, or ``with jit.disabled():``, selects the numpy path.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from typing import Any, TypeVar
+
+try:
+    import numba
+except ImportError:  # pragma: no cover - numba is a dependency; this keeps the numpy path importable
+    numba = None
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+AVAILABLE = numba is not None
+_OFF = {"0", "false", "no", "off"}
+_enabled = AVAILABLE and os.environ.get("SWARM_APF_JIT", "1").strip().lower() not in _OFF
+
+
+def enabled() -> bool:
+    """Whether steps run the compiled kernels."""
+    return _enabled
+
+
+def set_enabled(on: bool) -> None:
+    """Select the compiled kernels (True; needs numba) or the numpy reference path (False)."""
+    global _enabled
+    if on and not AVAILABLE:
+        raise ValueError("jit: numba is not installed, so the compiled kernels cannot be enabled")
+    _enabled = bool(on)
+
+
+@contextmanager
+def disabled() -> Iterator[None]:
+    """Run the body on the numpy reference path."""
+    before = _enabled
+    set_enabled(False)
+    try:
+        yield
+    finally:
+        set_enabled(before)
+
+
+def kernel(fn: F) -> F:
+    """Compile a loop kernel in nopython mode, cached on disk; numpy's rules for division by zero (inf, nan)."""
+    if numba is None:  # pragma: no cover
+        return fn
+    return numba.njit(cache=True, error_model="numpy")(fn)
+
+
+def scalar(fn: F) -> F:
+    """A compiled twin of a formula written for arrays and scalars alike, for kernels to call per element."""
+    if numba is None:  # pragma: no cover
+        return fn
+    return numba.njit(cache=True, error_model="numpy", inline="always")(fn)

@@ -10,8 +10,11 @@ same pairs, distances and k nearest neighbours (tested), and forces summed over 
 A :class:`Neighbors` is built once per set of positions and answers several queries (contacts, repulsion,
 observations) from one distance matrix or one tree.
 
-The dense path has a compiled loop kernel (:mod:`swarm_env.jit`) that never builds the matrix; the numpy code is
-its reference (``tests/test_compiled_neighbors.py`` checks them equal bit for bit).
+With the compiled kernels on (:mod:`swarm_env.jit`), the dense path loops over pairs without building the
+matrix, and large swarms use cell lists instead of the tree: per world a grid of cells a little larger than
+the radius, agents counting-sorted by cell, each agent's candidates from the 3^dim cells around its own, O(N)
+per world. Both give the dense numpy path's result bit for bit, ties in index order included
+(``tests/test_compiled_neighbors.py``).
 """
 
 from __future__ import annotations
@@ -36,13 +39,17 @@ _PARTITION_MIN_N = 16
 _SLACK = 1e-9
 
 
-def norm(v: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Euclidean norm over the last axis ``(...)``, summed component by component (equal to
-    ``np.linalg.norm(v, axis=-1)`` bit for bit, without its slow reduction over a tiny axis)."""
+def squared_norm(v: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Sum of squares over the last axis ``(...)``, component by component (numpy is slow to reduce a tiny axis)."""
     s = v[..., 0] * v[..., 0]
     for k in range(1, v.shape[-1]):
         s = s + v[..., k] * v[..., k]
-    return np.sqrt(s)
+    return s
+
+
+def norm(v: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Euclidean norm over the last axis ``(...)`` (equal to ``np.linalg.norm(v, axis=-1)`` bit for bit)."""
+    return np.sqrt(squared_norm(v))
 
 
 def take_rows(a: NDArray, idx: NDArray[np.intp]) -> NDArray:
@@ -143,6 +150,182 @@ def _k_nearest_kernel(pos, k, kk, radius):  # pragma: no cover - compiled
     return idx, offsets, mask
 
 
+# -- compiled large-swarm path: cell lists; the KD-tree code in Neighbors is its numpy counterpart -----------
+#: Cells per world at most this many times the agents (larger cells beyond it: more candidates, same result).
+_CELLS_PER_AGENT = 4
+
+
+@jit.kernel
+def _build_cells(pos, size, max_cells):  # pragma: no cover - compiled
+    """Per world: a grid of cubic cells of side ``hs[b] >= size`` over the swarm's bounding box (lower corner
+    ``lo`` ``(B, dim)``, ``dims`` cells per axis), its agents sorted by cell (``order`` ``(B, N)``) and each
+    cell's first entry in ``order`` (``start`` ``(B, max_cells + 1)``): a counting sort, O(N) per world."""
+    B, N, dim = pos.shape
+    hs = np.empty(B)
+    lo = np.empty((B, dim))
+    dims = np.ones((B, dim), np.int64)
+    start = np.zeros((B, max_cells + 1), np.int64)
+    order = np.empty((B, N), np.int64)
+    cell = np.empty(N, np.int64)
+    for b in range(B):
+        h = size
+        while True:
+            total = 1.0  # a float: a tiny cell over a wide swarm would overflow an integer count
+            for a in range(dim):
+                low, high = pos[b, 0, a], pos[b, 0, a]
+                for i in range(1, N):
+                    low, high = min(low, pos[b, i, a]), max(high, pos[b, i, a])
+                lo[b, a] = low
+                span = (high - low) / h + 1.0
+                dims[b, a] = int(min(span, max_cells))
+                total *= span
+            if total <= max_cells:
+                break
+            h *= 1.5
+        hs[b] = h
+        for i in range(N):
+            c = 0
+            for a in range(dim):
+                c = c * dims[b, a] + min(int((pos[b, i, a] - lo[b, a]) / h), dims[b, a] - 1)
+            cell[i] = c
+            start[b, c + 1] += 1
+        for c in range(max_cells):
+            start[b, c + 1] += start[b, c]
+        fill = start[b, :max_cells].copy()
+        for i in range(N):
+            order[b, fill[cell[i]]] = i
+            fill[cell[i]] += 1
+    return hs, lo, dims, start, order
+
+
+@jit.scalar
+def _cell_steps(dim):  # pragma: no cover - compiled
+    # The 3^dim steps (-1, 0, +1 per axis) from a cell to itself and its neighbours, ``(3^dim, dim)``.
+    steps = np.empty((3**dim, dim), np.int64)
+    for o in range(3**dim):
+        code = o
+        for a in range(dim - 1, -1, -1):
+            steps[o, a] = code % 3 - 1
+            code //= 3
+    return steps
+
+
+@jit.scalar
+def _candidates(pos, b, i, radius, hs, lo, dims, start, order, steps, own, out_j, out_d):  # pragma: no cover - compiled
+    # Agents j != i of world b within radius of agent i, unordered, into out_j/out_d; returns their count.
+    # Cells are larger than the radius, so the 3^dim cells around agent i's own (``steps`` away) hold all of them.
+    dim = pos.shape[2]
+    for a in range(dim):
+        own[a] = min(int((pos[b, i, a] - lo[b, a]) / hs[b]), dims[b, a] - 1)
+    # Squared distances above this are surely beyond the radius: no square root for them (the kept ones get
+    # the exact test, so the margin only spares work).
+    far = radius * radius * (1.0 + 1e-9)
+    n = 0
+    for o in range(steps.shape[0]):
+        c, inside = 0, True
+        for a in range(dim):
+            ca = own[a] + steps[o, a]
+            inside = inside and 0 <= ca < dims[b, a]
+            c = c * dims[b, a] + ca
+        if not inside:
+            continue
+        for e in range(start[b, c], start[b, c + 1]):
+            j = order[b, e]
+            x = pos[b, i, 0] - pos[b, j, 0]
+            s = x * x
+            for a in range(1, dim):
+                x = pos[b, i, a] - pos[b, j, a]
+                s = s + x * x
+            # Branch-free: every candidate is written, the count moves on only for the near ones.
+            out_j[n] = j
+            out_d[n] = np.sqrt(s)  # _distance's arithmetic
+            n += (j != i) & (s <= far)
+    # The exact test, on the few near ones.
+    kept = 0
+    for q in range(n):
+        if out_d[q] <= radius:
+            out_j[kept] = out_j[q]
+            out_d[kept] = out_d[q]
+            kept += 1
+    return kept
+
+
+@jit.kernel
+def _cells_pairs_kernel(pos, radius, hs, lo, dims, start, order):  # pragma: no cover - compiled
+    """:func:`_pairs_kernel`'s pairs, in its (b, i, j) order, from the cell lists of :func:`_build_cells`."""
+    B, N, dim = pos.shape
+    cand_j = np.empty(N, np.int64)
+    cand_d = np.empty(N)
+    own = np.empty(dim, np.int64)
+    steps = _cell_steps(dim)
+    count = 0
+    for b in range(B):
+        for i in range(N):
+            count += _candidates(pos, b, i, radius, hs, lo, dims, start, order, steps, own, cand_j, cand_d)
+    ob = np.empty(count, np.intp)
+    oi = np.empty(count, np.intp)
+    oj = np.empty(count, np.intp)
+    diff = np.empty((count, dim))
+    dist = np.empty(count)
+    p = 0
+    for b in range(B):
+        for i in range(N):
+            n = _candidates(pos, b, i, radius, hs, lo, dims, start, order, steps, own, cand_j, cand_d)
+            for q in range(1, n):  # insertion sort by j: the dense path's order
+                j, d, at = cand_j[q], cand_d[q], q
+                while at > 0 and cand_j[at - 1] > j:
+                    cand_j[at], cand_d[at] = cand_j[at - 1], cand_d[at - 1]
+                    at -= 1
+                cand_j[at], cand_d[at] = j, d
+            for q in range(n):
+                j = cand_j[q]
+                ob[p], oi[p], oj[p], dist[p] = b, i, j, cand_d[q]
+                for a in range(dim):
+                    diff[p, a] = pos[b, i, a] - pos[b, j, a]
+                p += 1
+    return ob, oi, oj, diff, dist
+
+
+@jit.kernel
+def _cells_k_nearest_kernel(pos, k, kk, radius, hs, lo, dims, start, order):  # pragma: no cover - compiled
+    """:func:`_k_nearest_kernel`'s result from the cell lists: the agents within ``radius`` ordered by distance,
+    then index (the dense path's stable order), of which the first ``kk``."""
+    B, N, dim = pos.shape
+    idx = np.zeros((B, N, k), np.intp)
+    offsets = np.zeros((B, N, k, dim))
+    mask = np.zeros((B, N, k), np.bool_)
+    cand_j = np.empty(N, np.int64)
+    cand_d = np.empty(N)
+    own = np.empty(dim, np.int64)
+    steps = _cell_steps(dim)
+    best_d = np.empty(kk)
+    best_j = np.empty(kk, np.int64)
+    for b in range(B):
+        for i in range(N):
+            n = _candidates(pos, b, i, radius, hs, lo, dims, start, order, steps, own, cand_j, cand_d)
+            m = 0
+            for q in range(n):
+                d, j = cand_d[q], cand_j[q]
+                p = m
+                while p > 0 and (d < best_d[p - 1] or (d == best_d[p - 1] and j < best_j[p - 1])):
+                    p -= 1
+                if p == kk:
+                    continue
+                last = m if m < kk else kk - 1
+                for t in range(last, p, -1):
+                    best_d[t], best_j[t] = best_d[t - 1], best_j[t - 1]
+                best_d[p], best_j[p] = d, j
+                if m < kk:
+                    m += 1
+            for p in range(m):
+                j = best_j[p]
+                idx[b, i, p] = j
+                mask[b, i, p] = True
+                for a in range(dim):
+                    offsets[b, i, p, a] = pos[b, j, a] - pos[b, i, a]
+    return idx, offsets, mask
+
+
 @dataclass(frozen=True)
 class Pairs:
     """Ordered pairs (i sees j) within a radius: world ``b``, agents ``i`` and ``j``, ``diff = x_i - x_j``
@@ -178,6 +361,7 @@ class Neighbors:
         self._dense: tuple[list[NDArray[np.float64]], NDArray[np.float64]] | None = None
         self._tree = None
         self._tree_radius = float(max_radius)
+        self._cell_lists: dict[float, tuple[NDArray, ...]] = {}
 
     # -- dense path ------------------------------------------------------------------------------------
     def _dense_matrix(self) -> tuple[list[NDArray[np.float64]], NDArray[np.float64]]:
@@ -219,6 +403,22 @@ class Neighbors:
         # Large enough to cover the rounding of the tree's own distances on shifted coordinates.
         return radius + _SLACK * max(self._scale, radius)
 
+    # -- compiled large-swarm path ---------------------------------------------------------------------
+    def _cells(self, radius: float) -> tuple[NDArray, ...] | None:
+        """Cell lists of the positions for queries within ``radius`` (built once per radius), or None where
+        the compiled path does not apply: jit off, the dense path chosen, or positions that are not finite."""
+        if not (self.use_tree and jit.enabled()):
+            return None
+        if radius not in self._cell_lists:
+            pos = np.ascontiguousarray(self.pos, dtype=np.float64)
+            if not np.isfinite(pos).all():
+                return None
+            # Cells a little larger than the radius: rounding cannot put two agents within it two cells apart.
+            # A grid per radius asked (building one is cheap next to searching cells too large for the radius).
+            size = radius * (1.0 + 1e-6) + 1e-12
+            self._cell_lists[radius] = (pos, *_build_cells(pos, size, max(64, _CELLS_PER_AGENT * self.N)))
+        return self._cell_lists[radius]
+
     # -- queries ---------------------------------------------------------------------------------------
     def pairs_within(self, radius: float) -> Pairs:
         """All ordered pairs of distinct agents of the same world with ``dist <= radius``."""
@@ -228,6 +428,9 @@ class Neighbors:
             return Pairs(empty, empty, empty, np.zeros((0, dim)), np.zeros(0))
         if not self.use_tree and jit.enabled():
             return Pairs(*_pairs_kernel(np.ascontiguousarray(self.pos, dtype=np.float64), float(radius)))
+        cells = self._cells(radius)
+        if cells is not None:
+            return Pairs(*_cells_pairs_kernel(cells[0], float(radius), *cells[1:]))
         if not self.use_tree:
             comps, dist = self._dense_matrix()
             close = dist <= radius
@@ -261,6 +464,9 @@ class Neighbors:
         kk = min(k, N - 1)
         if not self.use_tree and jit.enabled():
             return _k_nearest_kernel(np.ascontiguousarray(self.pos, dtype=np.float64), k, kk, float(radius))
+        cells = self._cells(radius)
+        if cells is not None:
+            return _cells_k_nearest_kernel(cells[0], k, kk, float(radius), *cells[1:])
         flat = self.pos.reshape(B * N, dim)
         axes = [np.ascontiguousarray(flat[:, a]) for a in range(dim)]  # (B * N,) each
         if not self.use_tree:

@@ -21,7 +21,7 @@ from swarm_env.fields import Field, make_field
 from swarm_env.fields.escape import EscapeParams, EscapeState, escape_force
 from swarm_env.fields.swarm import agent_repulsion_force
 from swarm_env.geometry import Obstacles, closest_point
-from swarm_env.neighbors import Neighbors, Pairs, norm, pairs_within
+from swarm_env.neighbors import Neighbors, Pairs, norm, pairs_within, squared_norm
 from swarm_env.targets import TargetMotion
 from swarm_env.validation import dataclass_from_mapping
 
@@ -273,7 +273,7 @@ class SwarmSim:
             w.progress * progress
             + w.arrival * arrived_now
             - w.collision * (new_a.astype(float) + new_o)
-            - w.effort * np.sum(u * u, axis=-1) * cfg.dt
+            - w.effort * squared_norm(u) * cfg.dt
             - w.time * cfg.dt
         )
         reward = np.where(moving, reward, 0.0)

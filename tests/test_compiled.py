@@ -188,6 +188,31 @@ def test_whole_trajectories_equal_reference(name):
             np.testing.assert_array_equal(x, y)
 
 
+def test_large_swarm_trajectory_equals_reference():
+    """300 agents in one world (cell lists compiled, KD-tree in numpy), agent repulsion and observations on."""
+    grid = np.stack(np.meshgrid(np.arange(15) * 1.3 + 1.0, np.arange(20) * 1.3 + 1.0), -1).reshape(-1, 2)
+    cfg = ScenarioConfig(
+        domain_low=(0.0, 0.0), domain_high=(40.0, 40.0), starts=tuple(map(tuple, grid)),
+        goals=tuple(map(tuple, grid[::-1] + 10.0)), obstacles=(ObstacleSpec("circle", center=(30.0, 8.0), radius=2.0),),
+        agent_repulsion=0.5, sigma=0.05, k_neighbors=6, sensing_radius=3.0,
+    )
+
+    def run():
+        sim = SwarmSim(cfg, 1)
+        sim.reset([4])
+        assert sim._neighbors().use_tree
+        out = []
+        for _ in range(15):
+            res = sim.step(np.zeros((1, sim.N, 2)))
+            out.append((sim.pos.copy(), sim.observe(), res.reward))
+        return out
+
+    fast, ref = _both(run)
+    for a, b in zip(fast, ref, strict=True):
+        for x, y in zip(a, b, strict=True):
+            np.testing.assert_array_equal(x, y)
+
+
 def test_environment_variable_selects_the_numpy_path():
     code = "from swarm_env import jit; print(jit.enabled())"
     env = {**os.environ, "SWARM_APF_JIT": "0"}

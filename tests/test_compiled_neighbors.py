@@ -151,3 +151,59 @@ def test_non_contiguous_positions():
     assert not pos.flags.c_contiguous
     _assert_pairs_equal(*_both(pos, lambda nb: nb.pairs_within(1.5)))
     _assert_k_nearest_equal(*_both(pos, lambda nb: nb.k_nearest(4, 2.0)))
+
+
+# -- the compiled large-swarm path: cell lists -------------------------------------------------------------
+def _cells_and_dense(pos: np.ndarray, query, max_radius: float = 0.0):
+    """``query`` on the compiled cell lists (``use_tree=True`` with the jit on) and on the numpy dense path."""
+    nb = Neighbors(pos, use_tree=True, max_radius=max_radius)
+    fast = query(nb)
+    assert nb._tree is None and nb._cell_lists  # the cell lists answered, not the KD-tree
+    with jit.disabled():
+        ref = query(Neighbors(pos, use_tree=False))
+    return fast, ref
+
+
+@pytest.mark.parametrize(("B", "N"), [(1, 300), (3, 120), (2, 49)])
+@pytest.mark.parametrize("dim", [2, 3])
+def test_cell_lists_equal_the_dense_path(B, N, dim):
+    # The dense path is the definition: every pair within the radius in (b, i, j) order, and the k nearest
+    # within it by distance, then index. Lattice points and copies give exact ties.
+    rng = np.random.default_rng(31 * N + B + dim)
+    pos = _swarm(rng, B, N, dim, ties=True)
+    for radius in (0.0, 0.5, 1.3, 4.0, 50.0, np.inf):
+        fast, ref = _cells_and_dense(pos, lambda nb, r=radius: nb.pairs_within(r))
+        _assert_pairs_equal(fast, ref)
+        for k in (1, 4, 9):
+            fast, ref = _cells_and_dense(pos, lambda nb, r=radius, k=k: nb.k_nearest(k, r))
+            _assert_k_nearest_equal(fast, ref)
+
+
+def test_cell_lists_of_a_widely_spread_swarm_stay_small_and_exact():
+    # Two clusters 1e6 m apart and a 0.2 m radius: a grid of 0.2 m cells would have 5e6 cells per axis, so
+    # the cells grow until there are at most a few per agent, and the result is still the dense one.
+    rng = np.random.default_rng(5)
+    pos = np.concatenate([rng.uniform(0, 3, (1, 60, 2)), rng.uniform(0, 3, (1, 60, 2)) + 1e6], axis=1)
+    fast, ref = _cells_and_dense(pos, lambda nb: nb.pairs_within(0.2))
+    _assert_pairs_equal(fast, ref)
+    assert len(ref.b) > 0
+    fast, ref = _cells_and_dense(pos, lambda nb: nb.k_nearest(3, 0.2))
+    _assert_k_nearest_equal(fast, ref)
+    nb = Neighbors(pos, use_tree=True)
+    nb.pairs_within(0.2)
+    _, _, dims, start, _ = nb._cell_lists[0.2][1:]
+    assert np.prod(dims[0]) <= start.shape[1] - 1 <= 4 * 120
+
+
+def test_large_swarm_default_uses_cell_lists_and_matches_the_tree():
+    # The numpy large-swarm path (KD-tree) and the compiled one (cell lists) agree where ties do not arise.
+    rng = np.random.default_rng(9)
+    pos = rng.uniform(0, 60, (1, 900, 2))
+    nb = Neighbors(pos, max_radius=5.0)
+    assert nb.use_tree
+    pairs, near = nb.pairs_within(0.7), nb.k_nearest(4, 5.0)
+    with jit.disabled():
+        tree = Neighbors(pos, max_radius=5.0)
+        _assert_pairs_equal(pairs, tree.pairs_within(0.7))
+        _assert_k_nearest_equal(near, tree.k_nearest(4, 5.0))
+    assert tree._tree is not None

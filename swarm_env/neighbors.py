@@ -157,7 +157,8 @@ _CELLS_PER_AGENT = 4
 
 @jit.kernel
 def _build_cells(pos, size, max_cells):  # pragma: no cover - compiled
-    """Per world: a grid of cubic cells of side ``hs[b] >= size`` over the swarm's bounding box (lower corner
+    """Per world: a grid of cubic cells of side ``hs[b] >= size`` (or the smallest the cap allows, ``size`` 0) over
+    the swarm's bounding box (lower corner
     ``lo`` ``(B, dim)``, ``dims`` cells per axis), its agents sorted by cell (``order`` ``(B, N)``) and each
     cell's first entry in ``order`` (``start`` ``(B, max_cells + 1)``): a counting sort, O(N) per world."""
     B, N, dim = pos.shape
@@ -167,21 +168,25 @@ def _build_cells(pos, size, max_cells):  # pragma: no cover - compiled
     start = np.zeros((B, max_cells + 1), np.int64)
     order = np.empty((B, N), np.int64)
     cell = np.empty(N, np.int64)
+    high = np.empty(dim)
     for b in range(B):
-        h = size
+        widest = 0.0
+        for a in range(dim):
+            lo[b, a], high[a] = pos[b, 0, a], pos[b, 0, a]
+            for i in range(1, N):
+                lo[b, a], high[a] = min(lo[b, a], pos[b, i, a]), max(high[a], pos[b, i, a])
+            widest = max(widest, high[a] - lo[b, a])
+        # size 0: no radius to match, so cells as small as the cap allows
+        h = size if size > 0.0 else max(widest / max_cells ** (1.0 / dim), 1e-9)
         while True:
             total = 1.0  # a float: a tiny cell over a wide swarm would overflow an integer count
             for a in range(dim):
-                low, high = pos[b, 0, a], pos[b, 0, a]
-                for i in range(1, N):
-                    low, high = min(low, pos[b, i, a]), max(high, pos[b, i, a])
-                lo[b, a] = low
-                span = (high - low) / h + 1.0
+                span = (high[a] - lo[b, a]) / h + 1.0
                 dims[b, a] = int(min(span, max_cells))
                 total *= span
             if total <= max_cells:
                 break
-            h *= 1.5
+            h *= 1.25
         hs[b] = h
         for i in range(N):
             c = 0
@@ -199,37 +204,63 @@ def _build_cells(pos, size, max_cells):  # pragma: no cover - compiled
 
 
 @jit.scalar
-def _cell_steps(dim):  # pragma: no cover - compiled
-    # The 3^dim steps (-1, 0, +1 per axis) from a cell to itself and its neighbours, ``(3^dim, dim)``.
-    steps = np.empty((3**dim, dim), np.int64)
-    for o in range(3**dim):
-        code = o
-        for a in range(dim - 1, -1, -1):
-            steps[o, a] = code % 3 - 1
-            code //= 3
-    return steps
+def _ring_ranges(own, dims, ring, full, prefix, out):  # pragma: no cover - compiled
+    """The cells at Chebyshev distance ``ring`` from cell ``own`` (all within it if ``full``), clipped to the
+    grid ``dims``, as runs of consecutive cell ids ``out[r] = (first, last)``: along the last axis a row's cells
+    are consecutive, so one run is one contiguous stretch of the counting-sorted agents. Returns the count."""
+    dim = own.shape[0]
+    last = dim - 1
+    n = 0
+    for a in range(last):
+        prefix[a] = -ring
+    while True:
+        base, inside, on_shell = 0, True, full or ring == 0
+        for a in range(last):
+            ca = own[a] + prefix[a]
+            inside = inside and 0 <= ca < dims[a]
+            on_shell = on_shell or prefix[a] == ring or prefix[a] == -ring
+            base = (base + ca) * dims[a + 1]
+        if inside:
+            lo_c, hi_c = own[last] - ring, own[last] + ring
+            if on_shell:  # the whole row
+                lo_c, hi_c = max(lo_c, 0), min(hi_c, dims[last] - 1)
+                if lo_c <= hi_c:
+                    out[n, 0], out[n, 1] = base + lo_c, base + hi_c
+                    n += 1
+            else:  # inside the ring on every other axis: only the row's two ends
+                if lo_c >= 0:
+                    out[n, 0], out[n, 1] = base + lo_c, base + lo_c
+                    n += 1
+                if hi_c < dims[last]:
+                    out[n, 0], out[n, 1] = base + hi_c, base + hi_c
+                    n += 1
+        a = last - 1
+        while a >= 0 and prefix[a] == ring:
+            prefix[a] = -ring
+            a -= 1
+        if a < 0:
+            return n
+        prefix[a] += 1
 
 
 @jit.scalar
-def _candidates(pos, b, i, radius, hs, lo, dims, start, order, steps, own, out_j, out_d):  # pragma: no cover - compiled
+def _own_cell(pos, b, i, h, lo, dims, own):  # pragma: no cover - compiled
+    for a in range(pos.shape[2]):
+        own[a] = min(int((pos[b, i, a] - lo[b, a]) / h), dims[b, a] - 1)
+
+
+@jit.scalar
+def _candidates(pos, b, i, radius, hs, lo, dims, start, order, scratch, out_j, out_d):  # pragma: no cover - compiled
     # Agents j != i of world b within radius of agent i, unordered, into out_j/out_d; returns their count.
-    # Cells are larger than the radius, so the 3^dim cells around agent i's own (``steps`` away) hold all of them.
+    # Cells are larger than the radius, so the 3^dim cells around agent i's own hold all of them.
+    own, prefix, runs = scratch
     dim = pos.shape[2]
-    for a in range(dim):
-        own[a] = min(int((pos[b, i, a] - lo[b, a]) / hs[b]), dims[b, a] - 1)
-    # Squared distances above this are surely beyond the radius: no square root for them (the kept ones get
-    # the exact test, so the margin only spares work).
+    _own_cell(pos, b, i, hs[b], lo, dims, own)
+    # Squared distances above this are surely beyond the radius: the exact test is for the others only.
     far = radius * radius * (1.0 + 1e-9)
     n = 0
-    for o in range(steps.shape[0]):
-        c, inside = 0, True
-        for a in range(dim):
-            ca = own[a] + steps[o, a]
-            inside = inside and 0 <= ca < dims[b, a]
-            c = c * dims[b, a] + ca
-        if not inside:
-            continue
-        for e in range(start[b, c], start[b, c + 1]):
+    for r in range(_ring_ranges(own, dims[b], 1, True, prefix, runs)):
+        for e in range(start[b, runs[r, 0]], start[b, runs[r, 1] + 1]):
             j = order[b, e]
             x = pos[b, i, 0] - pos[b, j, 0]
             s = x * x
@@ -240,7 +271,6 @@ def _candidates(pos, b, i, radius, hs, lo, dims, start, order, steps, own, out_j
             out_j[n] = j
             out_d[n] = np.sqrt(s)  # _distance's arithmetic
             n += (j != i) & (s <= far)
-    # The exact test, on the few near ones.
     kept = 0
     for q in range(n):
         if out_d[q] <= radius:
@@ -256,12 +286,11 @@ def _cells_pairs_kernel(pos, radius, hs, lo, dims, start, order):  # pragma: no 
     B, N, dim = pos.shape
     cand_j = np.empty(N, np.int64)
     cand_d = np.empty(N)
-    own = np.empty(dim, np.int64)
-    steps = _cell_steps(dim)
+    scratch = (np.empty(dim, np.int64), np.empty(dim, np.int64), np.empty((2 * 3 ** (dim - 1), 2), np.int64))
     count = 0
     for b in range(B):
         for i in range(N):
-            count += _candidates(pos, b, i, radius, hs, lo, dims, start, order, steps, own, cand_j, cand_d)
+            count += _candidates(pos, b, i, radius, hs, lo, dims, start, order, scratch, cand_j, cand_d)
     ob = np.empty(count, np.intp)
     oi = np.empty(count, np.intp)
     oj = np.empty(count, np.intp)
@@ -270,7 +299,7 @@ def _cells_pairs_kernel(pos, radius, hs, lo, dims, start, order):  # pragma: no 
     p = 0
     for b in range(B):
         for i in range(N):
-            n = _candidates(pos, b, i, radius, hs, lo, dims, start, order, steps, own, cand_j, cand_d)
+            n = _candidates(pos, b, i, radius, hs, lo, dims, start, order, scratch, cand_j, cand_d)
             for q in range(1, n):  # insertion sort by j: the dense path's order
                 j, d, at = cand_j[q], cand_d[q], q
                 while at > 0 and cand_j[at - 1] > j:
@@ -288,35 +317,46 @@ def _cells_pairs_kernel(pos, radius, hs, lo, dims, start, order):  # pragma: no 
 
 @jit.kernel
 def _cells_k_nearest_kernel(pos, k, kk, radius, hs, lo, dims, start, order):  # pragma: no cover - compiled
-    """:func:`_k_nearest_kernel`'s result from the cell lists: the agents within ``radius`` ordered by distance,
-    then index (the dense path's stable order), of which the first ``kk``."""
+    """:func:`_k_nearest_kernel`'s result from cell lists of any cell size: the agents within ``radius`` ordered
+    by distance, then index (the dense path's stable order), of which the first ``kk``. Rings of cells around
+    the agent's own are searched outwards until a ring is further than the radius or the kk-th nearest so far."""
     B, N, dim = pos.shape
     idx = np.zeros((B, N, k), np.intp)
     offsets = np.zeros((B, N, k, dim))
     mask = np.zeros((B, N, k), np.bool_)
-    cand_j = np.empty(N, np.int64)
-    cand_d = np.empty(N)
     own = np.empty(dim, np.int64)
-    steps = _cell_steps(dim)
+    prefix = np.empty(dim, np.int64)
     best_d = np.empty(kk)
     best_j = np.empty(kk, np.int64)
     for b in range(B):
+        h = hs[b]
+        rings = 0
+        for a in range(dim):
+            rings = max(rings, dims[b, a])
+        runs = np.empty((2 * (2 * rings + 1) ** (dim - 1), 2), np.int64)
         for i in range(N):
-            n = _candidates(pos, b, i, radius, hs, lo, dims, start, order, steps, own, cand_j, cand_d)
+            _own_cell(pos, b, i, h, lo, dims, own)
             m = 0
-            for q in range(n):
-                d, j = cand_d[q], cand_j[q]
-                p = m
-                while p > 0 and (d < best_d[p - 1] or (d == best_d[p - 1] and j < best_j[p - 1])):
-                    p -= 1
-                if p == kk:
-                    continue
-                last = m if m < kk else kk - 1
-                for t in range(last, p, -1):
-                    best_d[t], best_j[t] = best_d[t - 1], best_j[t - 1]
-                best_d[p], best_j[p] = d, j
-                if m < kk:
-                    m += 1
+            for ring in range(rings):
+                # Ring cells are at least (ring - 1) cells away from any point of the agent's own cell; the
+                # margin covers an agent that rounding put in the cell beside its own.
+                gap = (ring - 1) * h * (1.0 - 1e-9)
+                if ring > 1 and (gap > radius or (m == kk and gap > best_d[kk - 1])):
+                    break
+                for r in range(_ring_ranges(own, dims[b], ring, False, prefix, runs)):
+                    for e in range(start[b, runs[r, 0]], start[b, runs[r, 1] + 1]):
+                        j = order[b, e]
+                        if j == i:
+                            continue
+                        d = _distance(pos, b, i, j)
+                        if not d <= radius or (m == kk and not _nearer(d, j, best_d[kk - 1], best_j[kk - 1])):
+                            continue
+                        p = m if m < kk else kk - 1  # insert at p: shift the farther ones up by one
+                        while p > 0 and _nearer(d, j, best_d[p - 1], best_j[p - 1]):
+                            best_d[p], best_j[p] = best_d[p - 1], best_j[p - 1]
+                            p -= 1
+                        best_d[p], best_j[p] = d, j
+                        m = min(m + 1, kk)
             for p in range(m):
                 j = best_j[p]
                 idx[b, i, p] = j
@@ -324,6 +364,12 @@ def _cells_k_nearest_kernel(pos, k, kk, radius, hs, lo, dims, start, order):  # 
                 for a in range(dim):
                     offsets[b, i, p, a] = pos[b, j, a] - pos[b, i, a]
     return idx, offsets, mask
+
+
+@jit.scalar
+def _nearer(d, j, d_other, j_other):  # pragma: no cover - compiled
+    # The dense path's order: by distance, then by index.
+    return d < d_other or (d == d_other and j < j_other)
 
 
 @dataclass(frozen=True)
@@ -404,20 +450,18 @@ class Neighbors:
         return radius + _SLACK * max(self._scale, radius)
 
     # -- compiled large-swarm path ---------------------------------------------------------------------
-    def _cells(self, radius: float) -> tuple[NDArray, ...] | None:
-        """Cell lists of the positions for queries within ``radius`` (built once per radius), or None where
-        the compiled path does not apply: jit off, the dense path chosen, or positions that are not finite."""
+    def _cells(self, size: float) -> tuple[NDArray, ...] | None:
+        """Cell lists of the positions with cells of side at least ``size`` (0: as small as the cap allows),
+        built once per size, or None where the compiled path does not apply: jit off, the dense path chosen,
+        or positions that are not finite."""
         if not (self.use_tree and jit.enabled()):
             return None
-        if radius not in self._cell_lists:
+        if size not in self._cell_lists:
             pos = np.ascontiguousarray(self.pos, dtype=np.float64)
             if not np.isfinite(pos).all():
                 return None
-            # Cells a little larger than the radius: rounding cannot put two agents within it two cells apart.
-            # A grid per radius asked (building one is cheap next to searching cells too large for the radius).
-            size = radius * (1.0 + 1e-6) + 1e-12
-            self._cell_lists[radius] = (pos, *_build_cells(pos, size, max(64, _CELLS_PER_AGENT * self.N)))
-        return self._cell_lists[radius]
+            self._cell_lists[size] = (pos, *_build_cells(pos, size, max(64, _CELLS_PER_AGENT * self.N)))
+        return self._cell_lists[size]
 
     # -- queries ---------------------------------------------------------------------------------------
     def pairs_within(self, radius: float) -> Pairs:
@@ -428,7 +472,8 @@ class Neighbors:
             return Pairs(empty, empty, empty, np.zeros((0, dim)), np.zeros(0))
         if not self.use_tree and jit.enabled():
             return Pairs(*_pairs_kernel(np.ascontiguousarray(self.pos, dtype=np.float64), float(radius)))
-        cells = self._cells(radius)
+        # Cells a little larger than the radius: rounding cannot put two agents within it two cells apart.
+        cells = self._cells(radius * (1.0 + 1e-6) + 1e-12)
         if cells is not None:
             return Pairs(*_cells_pairs_kernel(cells[0], float(radius), *cells[1:]))
         if not self.use_tree:
@@ -464,7 +509,8 @@ class Neighbors:
         kk = min(k, N - 1)
         if not self.use_tree and jit.enabled():
             return _k_nearest_kernel(np.ascontiguousarray(self.pos, dtype=np.float64), k, kk, float(radius))
-        cells = self._cells(radius)
+        # Cells of a quarter of the radius: the ring search then looks at little more than the k nearest.
+        cells = self._cells(radius / 4.0 if math.isfinite(radius) else 0.0)
         if cells is not None:
             return _cells_k_nearest_kernel(cells[0], k, kk, float(radius), *cells[1:])
         flat = self.pos.reshape(B * N, dim)

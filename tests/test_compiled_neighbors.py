@@ -191,7 +191,7 @@ def test_cell_lists_of_a_widely_spread_swarm_stay_small_and_exact():
     _assert_k_nearest_equal(fast, ref)
     nb = Neighbors(pos, use_tree=True)
     nb.pairs_within(0.2)
-    _, _, dims, start, _ = nb._cell_lists[0.2][1:]
+    ((_, _, _, dims, start, _),) = nb._cell_lists.values()
     assert np.prod(dims[0]) <= start.shape[1] - 1 <= 4 * 120
 
 

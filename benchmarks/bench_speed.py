@@ -11,6 +11,8 @@ configuration steps with fresh random actions for a fixed time budget after one 
 - ``core``: the batched ``SwarmSim``, B worlds x N agents, ``step`` (rewards, contacts, field) and
   ``observe`` every step; 5 obstacles (3 circles, 2 rotated boxes), the ``tapf`` field, noise on,
   agent repulsion on, k = 4 neighbours and 4 obstacles observed.
+- ``core-numpy``: ``core`` on the numpy reference path (``SWARM_APF_JIT=0``: no compiled kernels), for a few
+  configurations, so the gain of the kernels is measured in the same run.
 - ``parallel_env``: the PettingZoo ``ParallelEnv`` (one world) on the same scenario, dict in, dicts out.
 - ``vmas``: ``vmas.make_env("navigation", num_envs=B, n_agents=N, continuous_actions=True, device="cpu")``,
   its spawn box scaled to max(1, sqrt(N)/2) per side (its default box cannot place N >= ~40 agents).
@@ -38,6 +40,8 @@ ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_PEERS_PYTHON = Path(__file__).resolve().parent / ".venv" / "bin" / "python"
 NS = (4, 16, 64, 256, 1024, 4096)
 BS = (1, 64, 1024)
+#: (N, B) of the core measured again on the numpy reference path.
+NUMPY_CHECKS = ((4, 1024), (64, 1), (4096, 1))
 #: Largest batch (B x N agents) of the core grid: beyond it a step takes seconds and the grid minutes.
 MAX_AGENTS = 262_144
 #: Peers' configurations left out of the full grid, with the reason printed in the table.
@@ -177,6 +181,14 @@ def work_core(n: int, b: int, budget: float) -> dict[str, Any]:
     return {**out, "rss_start_mb": rss0, "peak_rss_mb": _peak_rss_mb()}
 
 
+def work_core_numpy(n: int, b: int, budget: float) -> dict[str, Any]:
+    """``work_core`` on the numpy reference path."""
+    from swarm_env import jit
+
+    jit.set_enabled(False)
+    return work_core(n, b, budget)
+
+
 def work_parallel_env(n: int, b: int, budget: float) -> dict[str, Any]:
     import numpy as np
 
@@ -270,6 +282,7 @@ def work_vmas_1t(n: int, b: int, budget: float) -> dict[str, Any]:
 
 WORKERS = {
     "core": work_core,
+    "core-numpy": work_core_numpy,
     "parallel_env": work_parallel_env,
     "vmas": work_vmas,
     "vmas-1t": work_vmas_1t,
@@ -344,6 +357,7 @@ def plan(quick: bool) -> list[tuple[str, int, int]]:
     ns = (4, 64, 256, 1024, 4096) if quick else NS
     bs = (1, 1024) if quick else BS
     jobs = [("core", n, b) for b in bs for n in ns if n * b <= MAX_AGENTS]
+    jobs += [("core-numpy", n, b) for n, b in NUMPY_CHECKS]
     jobs += [("parallel_env", n, 1) for n in ns]
     peer_ns = (4, 64, 256) if quick else NS
     jobs += [("vmas", n, b) for b in bs for n in peer_ns]
@@ -485,15 +499,16 @@ def measured(results: dict[tuple[str, int, int], dict[str, Any]], system: str, n
 
 def print_ratios(results: dict[tuple[str, int, int], dict[str, Any]]) -> None:
     print("## Ratios (same run; vmas = the faster of its default threads and one thread)")
-    print(f"{'ours':<14}{'peer':<9}{'N':>6}{'B':>6}{'ours agent-steps/s':>20}{'peer agent-steps/s':>20}{'ratio':>10}")
+    print(f"{'ours':<14}{'peer':<11}{'N':>6}{'B':>6}{'ours agent-steps/s':>20}{'peer agent-steps/s':>20}{'ratio':>10}")
     pairs = [("core", "vmas", n, b) for b in BS for n in NS] + [("parallel_env", "mpe2", n, 1) for n in NS]
     pairs += [("parallel_env", "vmas", n, 1) for n in NS]
+    pairs += [("core", "core-numpy", n, b) for n, b in NUMPY_CHECKS]
     for ours, peer, n, b in pairs:
         a, p = measured(results, ours, n, b), measured(results, peer, n, b)
         if a is None or p is None:
             continue
         ra, (label, rp) = a[1], p
-        print(f"{ours:<14}{label:<9}{n:>6}{b:>6}{fmt(ra[2]):>20}{fmt(rp[2]):>20}{ra[2] / rp[2]:>9.1f}x")
+        print(f"{ours:<14}{label:<11}{n:>6}{b:>6}{fmt(ra[2]):>20}{fmt(rp[2]):>20}{ra[2] / rp[2]:>9.1f}x")
     print()
 
 

@@ -178,7 +178,7 @@ class SwarmEnv(ParallelEnv):
         problem the per-agent checks below name the agent."""
         live, dim = self.agents, self.sim.dim
         bound = self.config.u_max * (1 + 1e-6) + 1e-12
-        if len(actions) == len(live) and all(a in self._live_set for a in actions):
+        if isinstance(actions, dict) and actions.keys() == self._live_set:
             try:
                 u = np.asarray([actions[a] for a in live], dtype=np.float64)
             except (ValueError, TypeError):
@@ -218,7 +218,8 @@ class SwarmEnv(ParallelEnv):
             contacts_a = res.collisions_agent[0, rows].tolist()
             contacts_o = res.collisions_obstacle[0, rows].tolist()
             force = res.force[0, rows]
-        columns = zip(live, distance, arrived, contacts_a, contacts_o, force, clearance, strict=True)
+        # list(force): numpy makes the row views faster in one call than zip does one by one
+        columns = zip(live, distance, arrived, contacts_a, contacts_o, list(force), clearance, strict=True)
         return {
             a: {
                 "distance": d,

@@ -42,6 +42,9 @@ NS = (4, 16, 64, 256, 1024, 4096)
 BS = (1, 64, 1024)
 #: (N, B) of the core measured again on the numpy reference path.
 NUMPY_CHECKS = ((4, 1024), (64, 1), (4096, 1))
+#: The configurations of the two ratio targets, measured again in interleaved rounds after the grid, so a burst
+#: of load on the shared machine cannot favour one side: each round's ratio is ours over the peer just before.
+TARGET_JOBS = (("core", 4, 1024), ("vmas", 4, 1024), ("vmas-1t", 4, 1024), ("parallel_env", 64, 1), ("mpe2", 64, 1))
 #: Largest batch (B x N agents) of the core grid: beyond it a step takes seconds and the grid minutes.
 MAX_AGENTS = 262_144
 #: Peers' configurations left out of the full grid, with the reason printed in the table.
@@ -394,6 +397,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--slow-peers", action="store_true", help="also the peers' configurations that take minutes")
     parser.add_argument("--timeout", type=float, default=240.0, help="seconds before a measurement is abandoned")
     parser.add_argument("--json", help="also write every measurement to this file (atomically)")
+    parser.add_argument(
+        "--rounds",
+        type=int,
+        default=3,
+        help="rounds of the two ratio targets measured interleaved, ours then the peer, after the grid",
+    )
     parser.add_argument("--worker", help=argparse.SUPPRESS)
     parser.add_argument("--versions", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
@@ -405,6 +414,8 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if args.budget <= 0:
         parser.error(f"--budget must be positive, got {args.budget}")
+    if args.rounds < 0:
+        parser.error(f"--rounds must be 0 or more, got {args.rounds}")
     budget = 0.5 if args.quick else args.budget
 
     peers_python = args.peers_python
@@ -448,15 +459,42 @@ def main(argv: list[str] | None = None) -> int:
         print(row(system, n, b, res), flush=True)
     print()
     print_ratios(results)
-    print_targets(results)
+    rounds = run_rounds(args.rounds, budget, peers_python, args.timeout) if have_peers else []
+    print_targets(results, rounds)
     print(f"\nload at end: {load_text()}; whole run {time.perf_counter() - t_start:.0f} s")
     if args.json:
         sys.path.insert(0, str(ROOT))  # the driver runs from a checkout, installed or not
         from swarm_env.config import atomic_write_text
 
         rows = [{"system": s, "n": n, "b": b, **r} for (s, n, b), r in results.items()]
+        for k, measured_round in enumerate(rounds):
+            rows += [{"system": s, "n": n, "b": b, "round": k, **r} for (s, n, b), r in measured_round.items()]
         atomic_write_text(args.json, json.dumps(rows, indent=1))
     return 0
+
+
+def run_rounds(
+    n_rounds: int, budget: float, peers_python: str, timeout: float
+) -> list[dict[tuple[str, int, int], Any]]:
+    """The ratio targets' configurations (``TARGET_JOBS``) measured again ``n_rounds`` times, interleaved."""
+    if not n_rounds:
+        return []
+    jobs = ", ".join(f"{s} N={n} B={b}" for s, n, b in TARGET_JOBS)
+    print(f"## Target ratios, interleaved: {n_rounds} rounds of {jobs}")
+    rounds = []
+    for _ in range(n_rounds):
+        measured_round = {}
+        for system, n, b in TARGET_JOBS:
+            spec = {"system": system, "n": n, "b": b, "budget": budget}
+            python = peers_python if system in PEERS else sys.executable
+            load = load_text()
+            res = run_subprocess(python, ["--worker", json.dumps(spec)], timeout)
+            res["load"] = load
+            measured_round[(system, n, b)] = res
+            print(row(system, n, b, res), flush=True)
+        rounds.append(measured_round)
+    print()
+    return rounds
 
 
 def rates(res: dict[str, Any], b: int) -> tuple[float, float, float] | None:
@@ -512,23 +550,45 @@ def print_ratios(results: dict[tuple[str, int, int], dict[str, Any]]) -> None:
     print()
 
 
-def print_targets(results: dict[tuple[str, int, int], dict[str, Any]]) -> None:
+def _ratio_line(label: str, target: float, unit: str, grid: float | None, per_round: list[float]) -> str:
+    """A target's verdict: on the median of the interleaved rounds when there are some, else on the grid's."""
+    if per_round:
+        value = sorted(per_round)[len(per_round) // 2]
+        rounds = ", ".join(f"{r:.1f}x" for r in per_round)
+        grid_text = f"; in the grid {grid:.1f}x" if grid is not None else ""
+        detail = f"median of {len(per_round)} interleaved rounds ({rounds}){grid_text}"
+    else:
+        value, detail = grid, "the grid's single measurement"
+    verdict = "met" if value >= target else "NOT met"
+    return f"- {label}: {value:.1f}x {unit} (target >= {target:g}x; {detail}): {verdict}"
+
+
+def print_targets(
+    results: dict[tuple[str, int, int], dict[str, Any]],
+    rounds: list[dict[tuple[str, int, int], dict[str, Any]]] = (),
+) -> None:
     print("## Targets (issue 6)")
 
-    def get(system: str, n: int, b: int):
-        m = measured(results, system, n, b)
+    def get(system: str, n: int, b: int, where=results):
+        m = measured(where, system, n, b)
         return None if m is None else m[1]
 
-    core, vm = get("core", 4, 1024), measured(results, "vmas", 4, 1024)
-    if core and vm:
-        ratio = core[2] / vm[1][2]
-        verdict = "met" if ratio >= 5 else "NOT met"
-        print(f"- core B=1024 N=4 vs VMAS navigation ({vm[0]}): {ratio:.1f}x agent-steps/s (target >= 5x): {verdict}")
-    pe, mp = get("parallel_env", 64, 1), get("mpe2", 64, 1)
-    if pe and mp:
-        ratio = pe[1] / mp[1]
-        verdict = "met" if ratio >= 100 else "NOT met"
-        print(f"- ParallelEnv N=64 vs MPE2 simple_spread_v3: {ratio:.0f}x env-steps/s (target >= 100x): {verdict}")
+    def agent_ratio(where) -> float | None:
+        core, vm = get("core", 4, 1024, where), get("vmas", 4, 1024, where)
+        return core[2] / vm[2] if core and vm else None
+
+    def env_ratio(where) -> float | None:
+        pe, mp = get("parallel_env", 64, 1, where), get("mpe2", 64, 1, where)
+        return pe[1] / mp[1] if pe and mp else None
+
+    for label, target, unit, ratio in (
+        ("core B=1024 N=4 vs VMAS navigation (faster of its thread settings)", 5, "agent-steps/s", agent_ratio),
+        ("ParallelEnv N=64 vs MPE2 simple_spread_v3", 100, "env-steps/s", env_ratio),
+    ):
+        per_round = [r for rr in rounds if (r := ratio(rr)) is not None]
+        grid = ratio(results)
+        if per_round or grid is not None:
+            print(_ratio_line(label, target, unit, grid, per_round))
     for system in ("core", "parallel_env"):
         big = get(system, 4096, 1)
         if big:

@@ -127,19 +127,16 @@ def _k_nearest_kernel(pos, k, kk, radius):  # pragma: no cover - compiled
             for j in range(N):
                 d = np.inf if j == i else _distance(pos, b, i, j)
                 # Insert after every entry that d does not strictly precede: ties keep the lower index first.
-                p = m
-                while p > 0 and _before(d, best_d[p - 1]):
-                    p -= 1
-                if p == kk:
+                if m == kk and not _before(d, best_d[kk - 1]):
                     continue
-                last = m if m < kk else kk - 1
-                for q in range(last, p, -1):
-                    best_d[q] = best_d[q - 1]
-                    best_j[q] = best_j[q - 1]
+                p = m if m < kk else kk - 1  # shift the farther ones up by one, dropping the last when full
+                while p > 0 and _before(d, best_d[p - 1]):
+                    best_d[p] = best_d[p - 1]
+                    best_j[p] = best_j[p - 1]
+                    p -= 1
                 best_d[p] = d
                 best_j[p] = j
-                if m < kk:
-                    m += 1
+                m = min(m + 1, kk)
             for p in range(kk):
                 if best_d[p] <= radius:
                     j = best_j[p]

@@ -376,20 +376,24 @@ def _obstacle_obs_kernel(closest, sd, pos, radius, offsets, mask):  # pragma: no
     k = mask.shape[2]
     kk = min(k, M)
     order = np.empty(kk, np.int64)
+    best = np.empty(kk)
     for b in range(B):
         for i in range(N):
             filled = 0
             for m in range(M):  # insertion into the sorted prefix; strict < keeps the earlier obstacle on ties
-                if filled == kk and not sd[b, i, m] < sd[b, i, order[kk - 1]]:
+                dist = sd[b, i, m]
+                if filled == kk and not dist < best[kk - 1]:
                     continue
                 at = filled if filled < kk else kk - 1
-                while at > 0 and sd[b, i, m] < sd[b, i, order[at - 1]]:
-                    order[at] = order[at - 1]
+                while at > 0 and dist < best[at - 1]:
+                    order[at], best[at] = order[at - 1], best[at - 1]
                     at -= 1
-                order[at] = m
+                order[at], best[at] = m, dist
                 filled = min(filled + 1, kk)
             for s in range(k):
-                seen = s < kk and sd[b, i, order[s]] <= radius
+                seen = s < kk and best[s] <= radius
                 mask[b, i, s] = 1.0 if seen else 0.0
                 for j in range(d):
-                    offsets[b, i, s, j] = closest[b, i, order[s], j] - pos[b, i, j] if seen else 0.0
+                    offsets[b, i, s, j] = 0.0
+                    if seen:
+                        offsets[b, i, s, j] = closest[b, i, order[s], j] - pos[b, i, j]

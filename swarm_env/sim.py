@@ -192,8 +192,8 @@ class SwarmSim:
         half = self.area_half[:, None, :]
         return np.clip(pos, center - half, center + half)
 
-    def _arrived_test(self, pos: Array, goal: Array) -> NDArray[np.bool_]:
-        dist = norm(pos - goal)
+    def _arrived_test(self, pos: Array, dist: Array) -> NDArray[np.bool_]:
+        """Agents at ``pos`` within the goal tolerance (``dist`` to their goals ``(B, N)``) or inside the area."""
         area = self.config.target_area
         if area is None:
             return dist <= self.config.goal_tolerance
@@ -211,7 +211,7 @@ class SwarmSim:
             force = force + agent_repulsion_force(
                 pos, source, cfg.agent_repulsion, cfg.agent_influence, cfg.agent_radius, self._agent_pairs(pos)
             )
-        return np.where(self.arrived[..., None], 0.0, force)
+        return np.where(self.arrived[..., None], 0.0, force) if self.arrived.any() else force
 
     def _contacts(self, pos: Array) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
         r = self.config.agent_radius
@@ -235,10 +235,12 @@ class SwarmSim:
         u = np.asarray(u, dtype=np.float64)
         if u.shape != (self.B, self.N, self.dim):
             raise ValueError(f"u must have shape {(self.B, self.N, self.dim)}, got {u.shape}")
-        if not np.all(np.isfinite(u)):
+        if not np.isfinite(np.sum(u)):  # one reduction; the sum of finite inputs overflows only past 1e308
             b, i = np.argwhere(~np.all(np.isfinite(u), axis=-1))[0]
             raise ValueError(f"u for world {b}, agent {i} is not finite: {u[b, i]}")
         moving = ~self.arrived
+        # Masking by `moving` is skipped while nobody has arrived (most steps): np.where costs as much as a field.
+        all_moving = not self.arrived.any()
         force = self.force
         drift = force + u
         if cfg.escape:
@@ -248,27 +250,29 @@ class SwarmSim:
             )
         speed = norm(drift)[..., None]
         drift = drift * np.minimum(1.0, cfg.speed_cap / np.maximum(speed, 1e-300))
-        drift = np.where(moving[..., None], drift, 0.0)
+        if not all_moving:
+            drift = np.where(moving[..., None], drift, 0.0)
         step = drift * cfg.dt
         if cfg.sigma > 0:
-            xi = noise.gaussian(self.keys, self.t, (self.N, self.dim))
-            step = step + np.where(moving[..., None], cfg.sigma * np.sqrt(cfg.dt) * xi, 0.0)
+            kick = cfg.sigma * np.sqrt(cfg.dt) * noise.gaussian(self.keys, self.t, (self.N, self.dim))
+            step = step + (kick if all_moving else np.where(moving[..., None], kick, 0.0))
         new_pos = self._boundary(self.pos + step)
         self.vel = (new_pos - self.pos) / cfg.dt
         self.pos = new_pos
         self.t += 1
         if self.motion.moves:
             self.target_offset = self.motion.offset(self.t * cfg.dt, self.target_offset, self.keys, self.t, cfg.dt)
-        self.goal = self._goals(self.pos, self.target_offset)
+        if self.motion.moves or self.config.target_area is not None:  # else the goals stay those of the reset
+            self.goal = self._goals(self.pos, self.target_offset)
         dist = norm(self.pos - self.goal)
-        arrived_now = moving & self._arrived_test(self.pos, self.goal)
+        arrived_now = moving & self._arrived_test(self.pos, dist)
         self.arrived |= arrived_now
         contact_a, contact_o = self._contacts(self.pos)
         new_a = contact_a & ~self.in_contact_agent
         new_o = contact_o & ~self.in_contact_obstacle
         self.in_contact_agent, self.in_contact_obstacle = contact_a, contact_o
         w = cfg.reward
-        progress = np.where(moving, self.prev_dist - dist, 0.0)
+        progress = self.prev_dist - dist if all_moving else np.where(moving, self.prev_dist - dist, 0.0)
         reward = (
             w.progress * progress
             + w.arrival * arrived_now
@@ -276,7 +280,8 @@ class SwarmSim:
             - w.effort * squared_norm(u) * cfg.dt
             - w.time * cfg.dt
         )
-        reward = np.where(moving, reward, 0.0)
+        if not all_moving:
+            reward = np.where(moving, reward, 0.0)
         self.prev_dist = dist
         self.escape.record(self.pos)
         self.force = self._field_force(self.pos, self.goal)
@@ -309,20 +314,24 @@ class SwarmSim:
 
     def observe(self) -> NDArray[np.float32]:
         """Every agent's local observation ``(B, N, obs_dim)`` float32 (layout in ``SwarmEnv``'s docstring)."""
-        c = self.config
-        parts = [
-            (self.pos - self._full["mid"]) / self._full["half"],
-            self.vel / c.speed_cap,
-            self.goal - self.pos,
-            np.minimum(np.maximum(self.force, -c.speed_cap), c.speed_cap),  # np.clip's formula
-        ]
+        c, B, N = self.config, self.B, self.N
         if c.k_neighbors:
-            _, offsets, mask = self._neighbors().k_nearest(c.k_neighbors, c.sensing_radius)
-            parts += [offsets.reshape(self.B, self.N, -1), mask]
-        if c.k_obstacles:
-            parts += list(self._obstacle_obs())
+            _, nb_offsets, nb_mask = self._neighbors().k_nearest(c.k_neighbors, c.sensing_radius)
+            nb_offsets = nb_offsets.reshape(B, N, -1)
+        else:
+            nb_offsets, nb_mask = np.zeros((B, N, 0)), np.zeros((B, N, 0), bool)
+        ob_offsets, ob_mask = self._obstacle_obs() if c.k_obstacles else (np.zeros((B, N, 0)), np.zeros((B, N, 0)))
+        out = np.empty((B, N, self.obs_dim), np.float32)
+        mid, half = self._full["mid"], self._full["half"]
+        if jit.enabled():
+            _observation_kernel(
+                self.pos, self.vel, self.goal, self.force, mid, half, float(c.speed_cap),
+                nb_offsets, nb_mask, ob_offsets, ob_mask, out,
+            )
+            return out
+        own = own_features(self.pos, self.vel, self.goal, self.force, mid, half, c.speed_cap)
+        parts = [*own, nb_offsets, nb_mask, ob_offsets, ob_mask]
         # Each block is cast to float32 as it is written: the same values as concatenating, then casting.
-        out = np.empty((self.B, self.N, self.obs_dim), np.float32)
         at = 0
         for part in parts:
             width = part.shape[-1]
@@ -367,6 +376,52 @@ class SwarmSim:
         if not self.obstacles.count:
             return np.full((self.B, self.N), np.inf)
         return self._geometry()[1].min(axis=-1)
+
+
+def own_features(
+    pos: Array, vel: Array, goal: Array, force: Array, mid: Array, half: Array, speed_cap: float
+) -> tuple[Array, Array, Array, Array]:
+    """An agent's own observation blocks: position scaled to [-1, 1] over the domain, velocity over the speed
+    cap, offset to the goal (m) and the field force clipped to +-speed_cap (np.clip's formula); arrays, or
+    per-axis scalars in the observation kernel."""
+    clipped = np.minimum(np.maximum(force, -speed_cap), speed_cap)
+    return (pos - mid) / half, vel / speed_cap, goal - pos, clipped
+
+
+_own_features = jit.scalar(own_features)
+
+
+@jit.kernel
+def _observation_kernel(
+    pos, vel, goal, force, mid, half, cap, nb_off, nb_mask, ob_off, ob_mask, out
+):  # pragma: no cover - compiled
+    # SwarmSim.observe's blocks written straight into the float32 rows, each cast as numpy casts on assignment.
+    B, N, d = pos.shape
+    for b in range(B):
+        for i in range(N):
+            for a in range(d):
+                scaled, speed, to_goal, clipped = _own_features(
+                    pos[b, i, a], vel[b, i, a], goal[b, i, a], force[b, i, a], mid[b, i, a], half[b, i, a], cap
+                )
+                out[b, i, a] = scaled
+                out[b, i, d + a] = speed
+                out[b, i, 2 * d + a] = to_goal
+                out[b, i, 3 * d + a] = clipped
+    # The other blocks are copies, a loop over all rows per block (a helper called per row costs 4x more).
+    at = _copy_block(out, 4 * d, nb_off)
+    at = _copy_block(out, at, nb_mask)
+    at = _copy_block(out, at, ob_off)
+    _copy_block(out, at, ob_mask)
+
+
+@jit.scalar
+def _copy_block(out, at, block):  # pragma: no cover - compiled
+    B, N, width = block.shape
+    for b in range(B):
+        for i in range(N):
+            for e in range(width):
+                out[b, i, at + e] = block[b, i, e]
+    return at + width
 
 
 @jit.kernel

@@ -115,6 +115,8 @@ def _khatib_force_kernel(q, closest, sd, gain, influence, floor, out):  # pragma
         for k in range(d):
             out[p, k] = 0.0
         for m in range(m_obs):
+            if sd[p, m] > influence:  # beyond its influence an obstacle adds a zero: skip it
+                continue
             s = 0.0
             for k in range(d):
                 diff[k] = q[p, k] - closest[p, m, k]
@@ -125,4 +127,4 @@ def _khatib_force_kernel(q, closest, sd, gain, influence, floor, out):  # pragma
             _, magnitude = _khatib_terms(sd[p, m], gain, influence, floor)
             for k in range(d):
                 normal = sign * diff[k] / inv if norm_pm > _TINY else 0.0
-                out[p, k] = out[p, k] + magnitude * normal if m else magnitude * normal
+                out[p, k] = out[p, k] + magnitude * normal

@@ -234,7 +234,9 @@ def _closest_point_compiled(q: Array, obstacles: Obstacles) -> tuple[Array, Arra
     """:func:`closest_point` by the compiled kernel, or None where it does not apply (points and layouts
     whose world dimensions neither match nor broadcast from one layout, polygons outside 2-D)."""
     dim = q.shape[-1]
-    if q.ndim < 2 or obstacles.dim != dim or (obstacles.poly_vertices.shape[-3] and dim != 2):
+    if q.ndim < 2 or obstacles.dim != dim or dim not in _CLOSEST_KERNELS:
+        return None
+    if obstacles.poly_vertices.shape[-3] and dim != 2:
         return None
     arrays = obstacles._arrays()
     shared = _shared_layout(q, obstacles)
@@ -259,88 +261,101 @@ def _closest_point_compiled(q: Array, obstacles: Obstacles) -> tuple[Array, Arra
     return closest.reshape(*q.shape[:-1], m, dim), sd.reshape(*q.shape[:-1], m)
 
 
-@jit.kernel
-def _closest_kernel(q, sc, sr, bc, bh, brot, pv, closest, sd):  # pragma: no cover - compiled
-    # q (W, P, d); obstacle arrays (Wo, ...) with Wo = W, or 1 for one layout shared by all W.
-    W, P, d = q.shape
-    ms, mb, mp, nv = sr.shape[1], bh.shape[1], pv.shape[1], pv.shape[2]
-    diff = np.empty(d)
-    local = np.empty(d)
-    clamped = np.empty(d)
-    local_cp = np.empty(d)
-    for w in range(W):
-        wo = w if sr.shape[0] > 1 else 0
-        for p in range(P):
-            for m in range(ms):
-                s = 0.0
-                for k in range(d):
-                    diff[k] = q[w, p, k] - sc[wo, m, k]
-                    s = s + diff[k] * diff[k]  # 0.0 + x is x: the reference's c0*c0 + c1*c1 ...
-                dist = np.sqrt(s)
-                far = dist > _TINY
-                inv = max(dist, _TINY)
-                r = sr[wo, m]
-                for k in range(d):
-                    unit = diff[k] / inv if far else (1.0 if k == 0 else 0.0)
-                    closest[w, p, m, k] = sc[wo, m, k] + unit * r
-                sd[w, p, m] = dist - r
-            for mm in range(mb):
-                m = ms + mm
-                for k in range(d):
-                    diff[k] = q[w, p, k] - bc[wo, mm, k]
-                for i in range(d):
-                    acc = brot[wo, mm, 0, i] * diff[0]
-                    for j in range(1, d):
-                        acc = acc + brot[wo, mm, j, i] * diff[j]
-                    local[i] = acc
-                s = 0.0
-                for i in range(d):
-                    h = bh[wo, mm, i]
-                    clamped[i] = min(max(local[i], -h), h)
-                    g = local[i] - clamped[i]
-                    s = s + g * g
-                gap = np.sqrt(s)
-                inside = gap <= 0.0
-                axis = 0
-                face = bh[wo, mm, 0] - abs(local[0])
-                for i in range(1, d):
-                    depth = bh[wo, mm, i] - abs(local[i])
-                    if depth < face:
-                        axis, face = i, depth
-                for i in range(d):
-                    h = bh[wo, mm, i]
-                    if not inside:
-                        local_cp[i] = clamped[i]
-                    elif i == axis:
-                        local_cp[i] = h if local[i] >= 0.0 else -h
-                    else:
-                        local_cp[i] = local[i]
-                for i in range(d):
-                    acc = brot[wo, mm, i, 0] * local_cp[0]
-                    for j in range(1, d):
-                        acc = acc + brot[wo, mm, i, j] * local_cp[j]
-                    closest[w, p, m, i] = bc[wo, mm, i] + acc
-                sd[w, p, m] = -face if inside else gap
-            for mm in range(mp):
-                m = ms + mb + mm
-                x, y = q[w, p, 0], q[w, p, 1]
-                best, bx, by = np.inf, 0.0, 0.0
-                inside = True
-                for v in range(nv):
-                    ax, ay = pv[wo, mm, v, 0], pv[wo, mm, v, 1]
-                    nxt = v + 1 if v + 1 < nv else 0
-                    abx, aby = pv[wo, mm, nxt, 0] - ax, pv[wo, mm, nxt, 1] - ay
-                    len2 = abx * abx + aby * aby
-                    pax, pay = x - ax, y - ay
-                    t = min(max((pax * abx + pay * aby) / max(len2, _TINY), 0.0), 1.0)
-                    cx, cy = ax + t * abx, ay + t * aby
-                    ex, ey = x - cx, y - cy
-                    d2 = ex * ex + ey * ey
-                    if d2 < best:
-                        best, bx, by = d2, cx, cy
-                    if abx * pay - aby * pax < 0.0:
-                        inside = False
-                closest[w, p, m, 0] = bx
-                closest[w, p, m, 1] = by
-                dist = np.sqrt(best)
-                sd[w, p, m] = -dist if inside else dist
+def _closest_kernel_for(d: int):
+    """The closest-point kernel for points of dimension ``d`` (see :func:`swarm_env.jit.per_dim`)."""
+
+    @jit.kernel
+    def kernel(q, sc, sr, bc, bh, brot, pv, closest, sd):  # pragma: no cover - compiled
+        # q (W, P, d); obstacle arrays (Wo, ...) with Wo = W, or 1 for one layout shared by all W.
+        W, P = q.shape[0], q.shape[1]
+        ms, mb, mp, nv = sr.shape[1], bh.shape[1], pv.shape[1], pv.shape[2]
+        diff = np.empty(d)
+        local = np.empty(d)
+        clamped = np.empty(d)
+        local_cp = np.empty(d)
+        for w in range(W):
+            wo = w if sr.shape[0] > 1 else 0
+            for p in range(P):
+                for m in range(ms):
+                    s = 0.0
+                    for k in range(d):
+                        diff[k] = q[w, p, k] - sc[wo, m, k]
+                        s = s + diff[k] * diff[k]  # 0.0 + x is x: the reference's c0*c0 + c1*c1 ...
+                    dist = np.sqrt(s)
+                    far = dist > _TINY
+                    inv = max(dist, _TINY)
+                    r = sr[wo, m]
+                    for k in range(d):
+                        unit = diff[k] / inv if far else (1.0 if k == 0 else 0.0)
+                        closest[w, p, m, k] = sc[wo, m, k] + unit * r
+                    sd[w, p, m] = dist - r
+                for mm in range(mb):
+                    m = ms + mm
+                    for k in range(d):
+                        diff[k] = q[w, p, k] - bc[wo, mm, k]
+                    for i in range(d):
+                        acc = brot[wo, mm, 0, i] * diff[0]
+                        for j in range(1, d):
+                            acc = acc + brot[wo, mm, j, i] * diff[j]
+                        local[i] = acc
+                    s = 0.0
+                    for i in range(d):
+                        h = bh[wo, mm, i]
+                        clamped[i] = min(max(local[i], -h), h)
+                        g = local[i] - clamped[i]
+                        s = s + g * g
+                    gap = np.sqrt(s)
+                    inside = gap <= 0.0
+                    axis = 0
+                    face = bh[wo, mm, 0] - abs(local[0])
+                    for i in range(1, d):
+                        depth = bh[wo, mm, i] - abs(local[i])
+                        if depth < face:
+                            axis, face = i, depth
+                    for i in range(d):
+                        h = bh[wo, mm, i]
+                        if not inside:
+                            local_cp[i] = clamped[i]
+                        elif i == axis:
+                            local_cp[i] = h if local[i] >= 0.0 else -h
+                        else:
+                            local_cp[i] = local[i]
+                    for i in range(d):
+                        acc = brot[wo, mm, i, 0] * local_cp[0]
+                        for j in range(1, d):
+                            acc = acc + brot[wo, mm, i, j] * local_cp[j]
+                        closest[w, p, m, i] = bc[wo, mm, i] + acc
+                    sd[w, p, m] = -face if inside else gap
+                for mm in range(mp):
+                    m = ms + mb + mm
+                    x, y = q[w, p, 0], q[w, p, 1]
+                    best, bx, by = np.inf, 0.0, 0.0
+                    inside = True
+                    for v in range(nv):
+                        ax, ay = pv[wo, mm, v, 0], pv[wo, mm, v, 1]
+                        nxt = v + 1 if v + 1 < nv else 0
+                        abx, aby = pv[wo, mm, nxt, 0] - ax, pv[wo, mm, nxt, 1] - ay
+                        len2 = abx * abx + aby * aby
+                        pax, pay = x - ax, y - ay
+                        t = min(max((pax * abx + pay * aby) / max(len2, _TINY), 0.0), 1.0)
+                        cx, cy = ax + t * abx, ay + t * aby
+                        ex, ey = x - cx, y - cy
+                        d2 = ex * ex + ey * ey
+                        if d2 < best:
+                            best, bx, by = d2, cx, cy
+                        if abx * pay - aby * pax < 0.0:
+                            inside = False
+                    closest[w, p, m, 0] = bx
+                    closest[w, p, m, 1] = by
+                    dist = np.sqrt(best)
+                    sd[w, p, m] = -dist if inside else dist
+
+    return kernel
+
+
+_CLOSEST_KERNELS = jit.per_dim(_closest_kernel_for)
+
+
+def _closest_kernel(q: Array, *arrays: Array) -> None:
+    """Closest points and signed distances into the last two of ``arrays``, by the kernel for q's dimension."""
+    _CLOSEST_KERNELS[q.shape[-1]](q, *arrays)

@@ -64,3 +64,13 @@ def scalar(fn: F) -> F:
     if numba is None:  # pragma: no cover
         return fn
     return numba.njit(cache=True, error_model="numpy", inline="always")(fn)
+
+
+#: The dimensions the kernels are specialised for (the scenarios' 2-D and 3-D).
+DIMS = (2, 3)
+
+
+def per_dim(factory: Callable[[int], F]) -> dict[int, F]:
+    """``factory(d)`` for each d in :data:`DIMS`: a kernel that closes over its dimension sees it as a constant, so
+    the compiler unrolls its per-axis loops (about twice as fast on 2-D and 3-D points)."""
+    return {d: factory(d) for d in DIMS}

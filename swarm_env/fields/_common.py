@@ -87,7 +87,7 @@ def khatib_force(
     if obstacles.count == 0:
         return np.zeros(q.shape)
     closest, sd = closest_point(q, obstacles) if geometry is None else geometry
-    if jit.enabled():
+    if jit.enabled() and q.shape[-1] in jit.DIMS:
         dim, m = q.shape[-1], sd.shape[-1]
         out = np.empty(q.shape)
         flat_closest = np.ascontiguousarray(closest, dtype=np.float64).reshape(-1, m, dim)
@@ -106,25 +106,38 @@ def khatib_force(
     return force
 
 
-@jit.kernel
-def _khatib_force_kernel(q, closest, sd, gain, influence, floor, out):  # pragma: no cover - compiled
-    # q (P, d), closest (P, M, d), sd (P, M) -> out (P, d); outward_normal's formula per point and obstacle.
-    n_pts, m_obs, d = closest.shape
-    diff = np.empty(d)
-    for p in range(n_pts):
-        for k in range(d):
-            out[p, k] = 0.0
-        for m in range(m_obs):
-            if sd[p, m] > influence:  # beyond its influence an obstacle adds a zero: skip it
-                continue
-            s = 0.0
+def _khatib_force_kernel_for(d: int):
+    """The Khatib force kernel for points of dimension ``d`` (see :func:`swarm_env.jit.per_dim`)."""
+
+    @jit.kernel
+    def kernel(q, closest, sd, gain, influence, floor, out):  # pragma: no cover - compiled
+        # q (P, d), closest (P, M, d), sd (P, M) -> out (P, d); outward_normal's formula per point and obstacle.
+        n_pts, m_obs = closest.shape[0], closest.shape[1]
+        diff = np.empty(d)
+        for p in range(n_pts):
             for k in range(d):
-                diff[k] = q[p, k] - closest[p, m, k]
-                s = s + diff[k] * diff[k]
-            norm_pm = np.sqrt(s)
-            sign = -1.0 if sd[p, m] < 0.0 else 1.0
-            inv = max(norm_pm, _TINY)
-            _, magnitude = _khatib_terms(sd[p, m], gain, influence, floor)
-            for k in range(d):
-                normal = sign * diff[k] / inv if norm_pm > _TINY else 0.0
-                out[p, k] = out[p, k] + magnitude * normal
+                out[p, k] = 0.0
+            for m in range(m_obs):
+                if sd[p, m] > influence:  # beyond its influence an obstacle adds a zero: skip it
+                    continue
+                s = 0.0
+                for k in range(d):
+                    diff[k] = q[p, k] - closest[p, m, k]
+                    s = s + diff[k] * diff[k]
+                norm_pm = np.sqrt(s)
+                sign = -1.0 if sd[p, m] < 0.0 else 1.0
+                inv = max(norm_pm, _TINY)
+                _, magnitude = _khatib_terms(sd[p, m], gain, influence, floor)
+                for k in range(d):
+                    normal = sign * diff[k] / inv if norm_pm > _TINY else 0.0
+                    out[p, k] = out[p, k] + magnitude * normal
+
+    return kernel
+
+
+_KHATIB_KERNELS = jit.per_dim(_khatib_force_kernel_for)
+
+
+def _khatib_force_kernel(q: Array, *args) -> None:
+    """Khatib's force into the last of ``args``, by the kernel for q's dimension."""
+    _KHATIB_KERNELS[q.shape[-1]](q, *args)

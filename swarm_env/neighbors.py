@@ -73,6 +73,21 @@ def _distance(pos, b, i, j):  # pragma: no cover - compiled
     return np.sqrt(s)
 
 
+@jit.scalar
+def _pair_arrays(count, dim):  # pragma: no cover - compiled
+    # A Pairs' arrays for ``count`` pairs: b, i, j, diff (count, dim), dist.
+    idx = np.intp
+    return np.empty(count, idx), np.empty(count, idx), np.empty(count, idx), np.empty((count, dim)), np.empty(count)
+
+
+@jit.scalar
+def _put_pair(out, p, pos, b, i, j, d):  # pragma: no cover - compiled
+    ob, oi, oj, diff, dist = out
+    ob[p], oi[p], oj[p], dist[p] = b, i, j, d
+    for a in range(pos.shape[2]):
+        diff[p, a] = pos[b, i, a] - pos[b, j, a]
+
+
 @jit.kernel
 def _pairs_kernel(pos, radius):  # pragma: no cover - compiled
     """Ordered pairs ``i != j`` with ``dist <= radius`` of ``pos`` ``(B, N, dim)``, in ``(b, i, j)`` order:
@@ -84,11 +99,7 @@ def _pairs_kernel(pos, radius):  # pragma: no cover - compiled
             for j in range(N):
                 if j != i and _distance(pos, b, i, j) <= radius:
                     count += 1
-    ob = np.empty(count, np.intp)
-    oi = np.empty(count, np.intp)
-    oj = np.empty(count, np.intp)
-    diff = np.empty((count, dim))
-    dist = np.empty(count)
+    out = _pair_arrays(count, dim)
     p = 0
     for b in range(B):
         for i in range(N):
@@ -97,11 +108,18 @@ def _pairs_kernel(pos, radius):  # pragma: no cover - compiled
                     continue
                 d = _distance(pos, b, i, j)
                 if d <= radius:
-                    ob[p], oi[p], oj[p], dist[p] = b, i, j, d
-                    for a in range(dim):
-                        diff[p, a] = pos[b, i, a] - pos[b, j, a]
+                    _put_pair(out, p, pos, b, i, j, d)
                     p += 1
-    return ob, oi, oj, diff, dist
+    return out
+
+
+@jit.scalar
+def _put_neighbour(idx, offsets, mask, pos, b, i, p, j):  # pragma: no cover - compiled
+    # Agent j as agent i's p-th neighbour: its index, the offset x_j - x_i and the mask.
+    idx[b, i, p] = j
+    mask[b, i, p] = True
+    for a in range(pos.shape[2]):
+        offsets[b, i, p, a] = pos[b, j, a] - pos[b, i, a]
 
 
 @jit.scalar  # inlined, as _distance
@@ -139,11 +157,7 @@ def _k_nearest_kernel(pos, k, kk, radius):  # pragma: no cover - compiled
                 m = min(m + 1, kk)
             for p in range(kk):
                 if best_d[p] <= radius:
-                    j = best_j[p]
-                    idx[b, i, p] = j
-                    mask[b, i, p] = True
-                    for a in range(dim):
-                        offsets[b, i, p, a] = pos[b, j, a] - pos[b, i, a]
+                    _put_neighbour(idx, offsets, mask, pos, b, i, p, best_j[p])
     return idx, offsets, mask
 
 
@@ -288,11 +302,7 @@ def _cells_pairs_kernel(pos, radius, hs, lo, dims, start, order):  # pragma: no 
     for b in range(B):
         for i in range(N):
             count += _candidates(pos, b, i, radius, hs, lo, dims, start, order, scratch, cand_j, cand_d)
-    ob = np.empty(count, np.intp)
-    oi = np.empty(count, np.intp)
-    oj = np.empty(count, np.intp)
-    diff = np.empty((count, dim))
-    dist = np.empty(count)
+    out = _pair_arrays(count, dim)
     p = 0
     for b in range(B):
         for i in range(N):
@@ -304,12 +314,9 @@ def _cells_pairs_kernel(pos, radius, hs, lo, dims, start, order):  # pragma: no 
                     at -= 1
                 cand_j[at], cand_d[at] = j, d
             for q in range(n):
-                j = cand_j[q]
-                ob[p], oi[p], oj[p], dist[p] = b, i, j, cand_d[q]
-                for a in range(dim):
-                    diff[p, a] = pos[b, i, a] - pos[b, j, a]
+                _put_pair(out, p, pos, b, i, cand_j[q], cand_d[q])
                 p += 1
-    return ob, oi, oj, diff, dist
+    return out
 
 
 @jit.kernel
@@ -355,11 +362,7 @@ def _cells_k_nearest_kernel(pos, k, kk, radius, hs, lo, dims, start, order):  # 
                         best_d[p], best_j[p] = d, j
                         m = min(m + 1, kk)
             for p in range(m):
-                j = best_j[p]
-                idx[b, i, p] = j
-                mask[b, i, p] = True
-                for a in range(dim):
-                    offsets[b, i, p, a] = pos[b, j, a] - pos[b, i, a]
+                _put_neighbour(idx, offsets, mask, pos, b, i, p, best_j[p])
     return idx, offsets, mask
 
 

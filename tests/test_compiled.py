@@ -167,18 +167,16 @@ def test_obstacle_observations_equal_reference(k_obstacles, kernel_calls):
     assert kernel_calls["_obstacle_obs_kernel"] == 1
 
 
-@pytest.mark.parametrize("name", scenario_names())
-def test_whole_trajectories_equal_reference(name):
-    """40 steps of every registered scenario, 3 worlds, random inputs: positions, observations, rewards."""
-    cfg = get_scenario(name)
+def _assert_same_trajectory(cfg: ScenarioConfig, seeds: list[int], steps: int, u_scale: float) -> None:
+    """Positions, observations, rewards and contacts of ``steps`` steps with random inputs, equal on both paths."""
 
     def run():
-        sim = SwarmSim(cfg, 3)
-        sim.reset([1, 2, 3])
+        sim = SwarmSim(cfg, len(seeds))
+        sim.reset(seeds)
         rng = np.random.default_rng(0)
         out = []
-        for _ in range(40):
-            res = sim.step(rng.uniform(-cfg.u_max, cfg.u_max, size=(3, sim.N, sim.dim)))
+        for _ in range(steps):
+            res = sim.step(rng.uniform(-1.0, 1.0, size=(sim.B, sim.N, sim.dim)) * u_scale)
             out.append((sim.pos.copy(), sim.observe(), res.reward, res.collisions_obstacle))
         return out
 
@@ -186,6 +184,13 @@ def test_whole_trajectories_equal_reference(name):
     for a, b in zip(fast, ref, strict=True):
         for x, y in zip(a, b, strict=True):
             np.testing.assert_array_equal(x, y)
+
+
+@pytest.mark.parametrize("name", scenario_names())
+def test_whole_trajectories_equal_reference(name):
+    """40 steps of every registered scenario, 3 worlds, random inputs: positions, observations, rewards."""
+    cfg = get_scenario(name)
+    _assert_same_trajectory(cfg, seeds=[1, 2, 3], steps=40, u_scale=cfg.u_max)
 
 
 def test_large_swarm_trajectory_equals_reference():
@@ -197,20 +202,8 @@ def test_large_swarm_trajectory_equals_reference():
         agent_repulsion=0.5, sigma=0.05, k_neighbors=6, sensing_radius=3.0,
     )
 
-    def run():
-        sim = SwarmSim(cfg, 1)
-        sim.reset([4])
-        assert sim._neighbors().use_tree
-        out = []
-        for _ in range(15):
-            res = sim.step(np.zeros((1, sim.N, 2)))
-            out.append((sim.pos.copy(), sim.observe(), res.reward))
-        return out
-
-    fast, ref = _both(run)
-    for a, b in zip(fast, ref, strict=True):
-        for x, y in zip(a, b, strict=True):
-            np.testing.assert_array_equal(x, y)
+    assert SwarmSim(cfg, 1)._neighbors().use_tree  # the large-swarm path
+    _assert_same_trajectory(cfg, seeds=[4], steps=15, u_scale=0.0)
 
 
 def test_environment_variable_selects_the_numpy_path():

@@ -25,7 +25,18 @@ F = TypeVar("F", bound=Callable[..., Any])
 
 AVAILABLE = numba is not None
 _OFF = {"0", "false", "no", "off"}
-_enabled = AVAILABLE and os.environ.get("SWARM_APF_JIT", "1").strip().lower() not in _OFF
+_ON = {"1", "true", "yes", "on", ""}
+
+
+def _from_environment() -> bool:
+    value = os.environ.get("SWARM_APF_JIT", "1")
+    word = value.strip().lower()
+    if word not in _ON | _OFF:
+        raise ValueError(f"SWARM_APF_JIT must be one of 1/0, true/false, yes/no or on/off, got {value!r}")
+    return AVAILABLE and word in _ON
+
+
+_enabled = _from_environment()
 
 
 def enabled() -> bool:

@@ -214,3 +214,6 @@ def test_environment_variable_selects_the_numpy_path():
     env["SWARM_APF_JIT"] = "1"
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "True"
+    env["SWARM_APF_JIT"] = "maybe"
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    assert out.returncode != 0 and "SWARM_APF_JIT must be one of" in out.stderr and "'maybe'" in out.stderr

@@ -42,13 +42,7 @@ def unit_interval(bits: NDArray[np.uint64]) -> NDArray[np.float64]:
 
 def box_muller(u1: NDArray[np.float64], u2: NDArray[np.float64]) -> NDArray[np.float64]:
     """A standard normal sample from two uniform ones in (0, 1]: sqrt(-2 ln u1) cos(2 pi u2)."""
-    radius = np.log(u1)
-    radius *= -2.0  # in place: a step's temporaries cost as much as its log
-    np.sqrt(radius, out=radius)
-    angle = 2.0 * np.pi * u2
-    np.cos(angle, out=angle)
-    radius *= angle
-    return radius
+    return np.sqrt(-2.0 * np.log(u1)) * np.cos(2.0 * np.pi * u2)
 
 
 def gaussian(

@@ -32,7 +32,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from swarm_env.geometry import Obstacles, closest_point
-from swarm_env.validation import require_positive
+from swarm_env.validation import require_int, require_positive
 
 Array = NDArray[np.float64]
 
@@ -59,8 +59,7 @@ class MetricParams:
         require_positive("turn_deadband", self.turn_deadband, allow_zero=True)
         require_positive("force_deadband", self.force_deadband, allow_zero=True)
         require_positive("track_range", self.track_range)
-        if not isinstance(self.trap_window, int) or isinstance(self.trap_window, bool) or self.trap_window < 2:
-            raise ValueError(f"trap_window must be an integer >= 2, got {self.trap_window!r}")
+        require_int("trap_window", self.trap_window, minimum=2)
         require_positive("trap_radius", self.trap_radius)
 
 

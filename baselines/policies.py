@@ -22,7 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from swarm_env.fields.escape import tangent_direction
-from swarm_env.validation import require_positive
+from swarm_env.validation import require_int, require_positive
 
 Obs = dict[str, NDArray[np.float32]]
 
@@ -78,8 +78,7 @@ class EscapeResidual:
         require_positive("escape gain", gain)
         if not 0 < gain <= 1:
             raise ValueError(f"escape gain must be in (0, 1] (a fraction of u_max), got {gain!r}")
-        if not isinstance(duration, int) or isinstance(duration, bool) or duration <= 0:
-            raise ValueError(f"escape duration must be a positive integer, got {duration!r}")
+        require_int("escape duration", duration)
         self.gain, self.duration = float(gain), duration
         self._agents: dict[str, int] = {}
 

@@ -26,6 +26,7 @@ from swarm_env.validation import (
     dataclass_from_mapping,
     require_choice,
     require_finite,
+    require_int,
     require_positive,
 )
 
@@ -214,8 +215,7 @@ class ScenarioConfig:
                 raise ValueError(f"domain_high[{i}] = {high[i]} must exceed domain_low[{i}] = {low[i]}")
         require_positive("dt", self.dt)
         require_positive("sigma", self.sigma, allow_zero=True)
-        if not isinstance(self.horizon, int) or isinstance(self.horizon, bool) or self.horizon <= 0:
-            raise ValueError(f"horizon must be a positive integer, got {self.horizon!r}")
+        require_int("horizon", self.horizon)
         if len(self.starts) == 0:
             raise ValueError("starts must hold at least one agent (n_agents = 0)")
         starts = tuple(_vector(f"starts[{i}]", s, self.dim) for i, s in enumerate(self.starts))
@@ -256,9 +256,7 @@ class ScenarioConfig:
         require_positive("agent_influence", self.agent_influence)
         require_choice("boundary", self.boundary, BOUNDARY_MODES)
         for key in ("k_neighbors", "k_obstacles", "stall_window"):
-            value = getattr(self, key)
-            if not isinstance(value, int) or isinstance(value, bool) or value < 0:
-                raise ValueError(f"{key} must be a non-negative integer, got {value!r}")
+            require_int(key, getattr(self, key), minimum=0)
         require_positive("sensing_radius", self.sensing_radius)
         require_positive("stall_speed", self.stall_speed, allow_zero=True)
         self._check_placement()
@@ -340,8 +338,7 @@ def obstacles_from_specs(specs: tuple[ObstacleSpec, ...], dim: int) -> Obstacles
 
 def _resize_agents(cfg: ScenarioConfig, n: Any) -> dict[str, Any]:
     """Starts (and goals) for ``n`` agents: the scenario's own first, then a jittered ring around them."""
-    if not isinstance(n, int) or isinstance(n, bool) or n <= 0:
-        raise ValueError(f"n_agents must be a positive integer, got {n!r}")
+    require_int("n_agents", n)
     starts = np.asarray(cfg.starts)
     if n <= len(starts):
         out: dict[str, Any] = {"starts": tuple(map(tuple, starts[:n]))}

@@ -18,6 +18,7 @@ from numpy.typing import NDArray
 from swarm_env.config import ScenarioConfig
 from swarm_env.fields import make_field
 from swarm_env.geometry import signed_distance
+from swarm_env.validation import require_int
 
 Array = NDArray[np.float64]
 
@@ -50,8 +51,7 @@ def field_on_grid(
     Returns x ``(R,)``, y ``(R,)``, potential ``(R, R)`` and force ``(R, R, dim)`` indexed [iy, ix], and the
     mask ``(R, R)`` of nodes inside obstacles (and, for the navigation function, outside its workspace).
     """
-    if not isinstance(resolution, int) or resolution < 2:
-        raise ValueError(f"resolution must be an integer >= 2, got {resolution!r}")
+    require_int("resolution", resolution, minimum=2)
     name = cfg.field if field is None else field
     params = dict(cfg.field_params if field is None and field_params is None else (field_params or {}))
     if name == "navigation" and cfg.workspace_radius is not None and "workspace_radius" not in params:

@@ -23,7 +23,7 @@ from swarm_env.fields.swarm import agent_repulsion_force
 from swarm_env.geometry import Obstacles, closest_point
 from swarm_env.neighbors import Neighbors, Pairs, norm, pairs_within, squared_norm
 from swarm_env.targets import TargetMotion
-from swarm_env.validation import dataclass_from_mapping
+from swarm_env.validation import dataclass_from_mapping, require_int
 
 Array = NDArray[np.float64]
 
@@ -56,8 +56,7 @@ class SwarmSim:
     """
 
     def __init__(self, config: ScenarioConfig, n_worlds: int = 1, sampler: LayoutSampler | None = None) -> None:
-        if not isinstance(n_worlds, int) or isinstance(n_worlds, bool) or n_worlds <= 0:
-            raise ValueError(f"n_worlds must be a positive integer, got {n_worlds!r}")
+        require_int("n_worlds", n_worlds)
         self.config = config
         self.sampler = sampler
         self.B, self.N, self.dim = n_worlds, config.n_agents, config.dim

@@ -30,6 +30,13 @@ def require_positive(name: str, value: float, *, allow_zero: bool = False) -> No
         raise ValueError(f"{name} must be {bound}, got {value!r}")
 
 
+def require_int(name: str, value: Any, minimum: int = 1) -> None:
+    """Raise unless ``value`` is an integer (not a bool) of at least ``minimum``."""
+    if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < minimum:
+        what = {0: "a non-negative integer", 1: "a positive integer"}.get(minimum, f"an integer >= {minimum}")
+        raise ValueError(f"{name} must be {what}, got {value!r}")
+
+
 def require_choice(name: str, value: str, choices: typing.Iterable[str]) -> None:
     """Raise unless ``value`` is one of ``choices``."""
     choices = tuple(choices)

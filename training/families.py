@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from swarm_env.config import ObstacleSpec, ScenarioConfig, TargetArea
-from swarm_env.validation import require_positive
+from swarm_env.validation import require_int, require_positive
 
 #: The dynamics shared by the trap families (DESIGN.md's trial): traditional APF with attraction capped
 #: at 2 m/s, residual up to 1.5 m/s per axis, the seed's diffusion constant.
@@ -161,8 +161,7 @@ class CrowdFamily:
     jitter: float = 0.3
 
     def __post_init__(self) -> None:
-        if not isinstance(self.n_agents, int) or self.n_agents <= 0:
-            raise ValueError(f"n_agents must be a positive integer, got {self.n_agents!r}")
+        require_int("n_agents", self.n_agents)
         _check_range("ring", self.ring)
         require_positive("half", self.half)
         require_positive("jitter", self.jitter, allow_zero=True)

@@ -47,7 +47,7 @@ import numpy as np
 from swarm_env.config import ScenarioConfig, atomic_write_text, parse_toml_value, read_toml, scenario_to_mapping
 from swarm_env.scenarios import get_scenario
 from swarm_env.sim import LayoutSampler
-from swarm_env.validation import dataclass_from_mapping, require_choice, require_positive
+from swarm_env.validation import dataclass_from_mapping, require_choice, require_int, require_positive
 from training.families import FAMILIES, family_names, make_family
 from training.vec_env import PROGRESS_MODES, TRAIN_SEED_LOW, SwarmVecEnv
 
@@ -55,12 +55,6 @@ log = logging.getLogger("training.train")
 
 DEFAULT_CONFIG = Path(__file__).resolve().parent / "configs" / "cup_tapf.toml"
 KEEP_MODES = ("best", "last")
-
-
-def _positive_int(name: str, value: Any, allow_zero: bool = False) -> None:
-    if not isinstance(value, int) or isinstance(value, bool) or value < (0 if allow_zero else 1):
-        bound = ">= 0" if allow_zero else "> 0"
-        raise ValueError(f"{name} must be an integer {bound}, got {value!r}")
 
 
 @dataclass(frozen=True)
@@ -83,7 +77,7 @@ class EnvSection:
             )
         if self.family:
             require_choice("env.family", self.family, family_names())
-        _positive_int("env.n_worlds", self.n_worlds)
+        require_int("env.n_worlds", self.n_worlds)
         require_choice("env.progress", self.progress, PROGRESS_MODES)
         require_positive("env.grid_cell", self.grid_cell)
         object.__setattr__(self, "overrides", dict(self.overrides))
@@ -117,12 +111,12 @@ class PPOSection:
         for name in ("ent_coef", "vf_coef"):
             require_positive(f"ppo.{name}", getattr(self, name), allow_zero=True)
         for name in ("n_steps", "batch_size", "n_epochs"):
-            _positive_int(f"ppo.{name}", getattr(self, name))
+            require_int(f"ppo.{name}", getattr(self, name))
         if not self.gamma <= 1 or not self.gae_lambda <= 1:
             raise ValueError(f"ppo.gamma and ppo.gae_lambda must be <= 1, got {self.gamma}, {self.gae_lambda}")
         arch = tuple(self.net_arch)
         for i, n in enumerate(arch):
-            _positive_int(f"ppo.net_arch[{i}]", n)
+            require_int(f"ppo.net_arch[{i}]", n)
         object.__setattr__(self, "net_arch", arch)
 
 
@@ -136,10 +130,10 @@ class TrainSection:
     threads: int = 1
 
     def __post_init__(self) -> None:
-        _positive_int("train.total_steps", self.total_steps)
-        _positive_int("train.seed", self.seed, allow_zero=True)
-        _positive_int("train.checkpoint_every", self.checkpoint_every)
-        _positive_int("train.threads", self.threads)
+        require_int("train.total_steps", self.total_steps)
+        require_int("train.seed", self.seed, minimum=0)
+        require_int("train.checkpoint_every", self.checkpoint_every)
+        require_int("train.threads", self.threads)
 
 
 @dataclass(frozen=True)
@@ -160,12 +154,12 @@ class EvalSection:
     families: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
-        _positive_int("eval.episodes", self.episodes)
-        _positive_int("eval.test_seed", self.test_seed, allow_zero=True)
-        _positive_int("eval.validate_every", self.validate_every, allow_zero=True)
-        _positive_int("eval.validation_episodes", self.validation_episodes)
-        _positive_int("eval.validation_seed", self.validation_seed, allow_zero=True)
-        _positive_int("eval.easy_episodes", self.easy_episodes)
+        require_int("eval.episodes", self.episodes)
+        require_int("eval.test_seed", self.test_seed, minimum=0)
+        require_int("eval.validate_every", self.validate_every, minimum=0)
+        require_int("eval.validation_episodes", self.validation_episodes)
+        require_int("eval.validation_seed", self.validation_seed, minimum=0)
+        require_int("eval.easy_episodes", self.easy_episodes)
         require_choice("eval.keep", self.keep, KEEP_MODES)
         object.__setattr__(self, "easy", tuple(self.easy))
         object.__setattr__(self, "families", tuple(self.families))

@@ -30,7 +30,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from swarm_env.geometry import Obstacles, closest_point, outward_normal
-from swarm_env.validation import require_positive
+from swarm_env.validation import require_int, require_positive
 
 Array = NDArray[np.float64]
 
@@ -46,8 +46,7 @@ class EscapeParams:
 
     def __post_init__(self) -> None:
         require_positive("escape gain", self.gain)
-        if not isinstance(self.duration, int) or isinstance(self.duration, bool) or self.duration <= 0:
-            raise ValueError(f"escape duration must be a positive integer, got {self.duration!r}")
+        require_int("escape duration", self.duration)
 
 
 @dataclass

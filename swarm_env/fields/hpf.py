@@ -44,7 +44,7 @@ import numpy as np
 from swarm_env.fields import Geometry
 from swarm_env.fields._common import Array
 from swarm_env.geometry import Obstacles
-from swarm_env.validation import require_choice, require_positive
+from swarm_env.validation import require_choice, require_int, require_positive
 
 POINT_MODES = ("corners", "boundary")
 KERNELS = ("auto", "log", "newton")
@@ -74,8 +74,7 @@ class Params:
             require_positive("gamma_obs", self.gamma_obs)
         require_positive("alpha", self.alpha)
         require_choice("obstacle_points", self.obstacle_points, POINT_MODES)
-        if not isinstance(self.n_boundary, int) or isinstance(self.n_boundary, bool) or self.n_boundary < 3:
-            raise ValueError(f"n_boundary must be an integer >= 3, got {self.n_boundary!r}")
+        require_int("n_boundary", self.n_boundary, minimum=3)
         require_choice("kernel", self.kernel, KERNELS)
         require_positive("goal_core", self.goal_core, allow_zero=True)
         require_positive("dist_floor", self.dist_floor)

@@ -130,16 +130,29 @@ def plot_potential(
         ax.plot_surface(xx, yy, uc.filled(np.nan), cmap="viridis", linewidth=0, antialiased=True)
         ax.set_zlabel("U")
     else:
-        from swarm_env.render import draw_obstacles
-
         fig, ax = _axes(ax, cfg)
         cs = ax.contourf(x, y, uc, levels=levels, cmap="viridis", zorder=0)
         fig.colorbar(cs, ax=ax, label="U")
-        draw_obstacles(ax, cfg)
-        g = default_goal(cfg) if goal is None else np.asarray(goal, float)
-        ax.plot(g[0], g[1], marker="*", color="tab:red", markersize=12, zorder=4)
+        _draw_obstacles_and_goal(ax, cfg, goal)
     ax.set_title(f"{cfg.name}: potential of {name}")
     return fig
+
+
+def _arrows(f: Array, inside: NDArray[np.bool_], normalize: bool) -> tuple[Array, Array, Array]:
+    """Quiver components ``(R, R)`` each, of unit length with ``normalize``, none inside obstacles or where
+    F = 0, and |F| ``(R, R)``."""
+    mag = np.hypot(f[..., 0], f[..., 1])
+    keep = ~inside & (mag > 0)
+    scale = np.where(keep, 1.0 / np.maximum(mag, 1e-300), 0.0) if normalize else np.where(keep, 1.0, 0.0)
+    return f[..., 0] * scale, f[..., 1] * scale, mag
+
+
+def _draw_obstacles_and_goal(ax: Any, cfg: ScenarioConfig, goal: Sequence[float] | None) -> None:
+    from swarm_env.render import draw_obstacles
+
+    draw_obstacles(ax, cfg)
+    g = default_goal(cfg) if goal is None else np.asarray(goal, float)
+    ax.plot(g[0], g[1], marker="*", color="tab:red", markersize=12, zorder=4)
 
 
 def plot_force(
@@ -153,21 +166,13 @@ def plot_force(
     normalize: bool = True,
 ) -> Any:
     """The force as a quiver, arrows of unit length (``normalize``) coloured by log10 |F|. Returns the Figure."""
-    from swarm_env.render import draw_obstacles
-
     x, y, _, f, inside = field_on_grid(cfg, field, field_params, goal, resolution, z)
     fig, ax = _axes(ax, cfg)
-    fx, fy = f[..., 0], f[..., 1]
-    mag = np.hypot(fx, fy)
-    keep = ~inside & (mag > 0)
-    scale = np.where(keep, 1.0 / np.maximum(mag, 1e-300), 0.0) if normalize else np.where(keep, 1.0, 0.0)
     xx, yy = np.meshgrid(x, y)
-    colour = np.log10(np.maximum(mag, 1e-12))
-    q = ax.quiver(xx, yy, fx * scale, fy * scale, colour, cmap="plasma", pivot="mid", zorder=3)
+    fx, fy, mag = _arrows(f, inside, normalize)
+    q = ax.quiver(xx, yy, fx, fy, np.log10(np.maximum(mag, 1e-12)), cmap="plasma", pivot="mid", zorder=3)
     fig.colorbar(q, ax=ax, label="log10 |F| (m/s)")
-    draw_obstacles(ax, cfg)
-    g = default_goal(cfg) if goal is None else np.asarray(goal, float)
-    ax.plot(g[0], g[1], marker="*", color="tab:red", markersize=12, zorder=4)
+    _draw_obstacles_and_goal(ax, cfg, goal)
     ax.set_title(f"{cfg.name}: force of {cfg.field if field is None else field}")
     return fig
 
@@ -186,10 +191,9 @@ def plot_field(
     fig = plot_potential(cfg, field, field_params, goal, ax=ax, resolution=resolution, z=z)
     ax = fig.axes[0]
     x, y, _, f, inside = field_on_grid(cfg, field, field_params, goal, quiver_resolution, z)
-    mag = np.hypot(f[..., 0], f[..., 1])
-    scale = np.where(~inside & (mag > 0), 1.0 / np.maximum(mag, 1e-300), 0.0)
     xx, yy = np.meshgrid(x, y)
-    ax.quiver(xx, yy, f[..., 0] * scale, f[..., 1] * scale, color="white", pivot="mid", zorder=3, alpha=0.8)
+    fx, fy, _ = _arrows(f, inside, normalize=True)
+    ax.quiver(xx, yy, fx, fy, color="white", pivot="mid", zorder=3, alpha=0.8)
     return fig
 
 

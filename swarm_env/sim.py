@@ -147,11 +147,17 @@ class SwarmSim:
 
     # -- per-step cache --------------------------------------------------------------------------------
     def _cache(self) -> dict[str, Any]:
-        """Data derived from the current ``pos`` (rebuilt whenever the positions differ from the cached ones)."""
+        """Data derived from the current ``pos``, built on first use after the positions change."""
+        if self._pos_cache is None:
+            self._pos_cache = {"pos": self.pos.copy()}
+        return self._pos_cache
+
+    def _drop_stale_cache(self) -> None:
+        """Forget the derived data if ``pos`` was edited or replaced since it was built; once per public call,
+        since only the caller can change the positions between calls."""
         c = self._pos_cache
-        if c is None or c["pos"].shape != self.pos.shape or not (c["pos"] == self.pos).all():
-            c = self._pos_cache = {"pos": self.pos.copy()}
-        return c
+        if c is not None and (c["pos"].shape != self.pos.shape or not (c["pos"] == self.pos).all()):
+            self._pos_cache = None
 
     def _neighbors(self) -> Neighbors:
         """One proximity structure of the current positions for contacts, repulsion and observations."""
@@ -237,6 +243,7 @@ class SwarmSim:
         if not np.isfinite(np.sum(u)):  # one reduction; the sum of finite inputs overflows only past 1e308
             b, i = np.argwhere(~np.all(np.isfinite(u), axis=-1))[0]
             raise ValueError(f"u for world {b}, agent {i} is not finite: {u[b, i]}")
+        self._drop_stale_cache()
         moving = ~self.arrived
         # Masking by `moving` is skipped while nobody has arrived (most steps): np.where costs as much as a field.
         all_moving = not self.arrived.any()
@@ -258,6 +265,7 @@ class SwarmSim:
         new_pos = self._boundary(self.pos + step)
         self.vel = (new_pos - self.pos) / cfg.dt
         self.pos = new_pos
+        self._pos_cache = None
         self.t += 1
         if self.motion.moves:
             self.target_offset = self.motion.offset(self.t * cfg.dt, self.target_offset, self.keys, self.t, cfg.dt)
@@ -313,6 +321,7 @@ class SwarmSim:
 
     def observe(self) -> NDArray[np.float32]:
         """Every agent's local observation ``(B, N, obs_dim)`` float32 (layout in ``SwarmEnv``'s docstring)."""
+        self._drop_stale_cache()
         c, B, N = self.config, self.B, self.N
         if c.k_neighbors:
             _, nb_offsets, nb_mask = self._neighbors().k_nearest(c.k_neighbors, c.sensing_radius)
@@ -368,12 +377,14 @@ class SwarmSim:
 
     def repulsive_force(self) -> Array:
         """The obstacles' share of the field force at the current positions ``(B, N, dim)``."""
+        self._drop_stale_cache()
         return self.field.repulsive_force(self.pos, self.goal, geometry=self._geometry())
 
     def obstacle_clearance(self) -> Array:
         """Signed distance from each agent to its nearest obstacle ``(B, N)`` (inf without obstacles)."""
         if not self.obstacles.count:
             return np.full((self.B, self.N), np.inf)
+        self._drop_stale_cache()
         return self._geometry()[1].min(axis=-1)
 
 

@@ -57,6 +57,9 @@ class RunState:
     best_step: int = -1
     zero_val: float | None = None
     rows: list[dict[str, Any]] = dc_field(default_factory=list)
+    #: DAgger before PPO (``training.imitation``): its wall time and one row per iteration.
+    imitation_s: float = 0.0
+    imitation_rows: list[dict[str, Any]] = dc_field(default_factory=list)
 
 
 def write_checkpoint(model: Any, out: Path, state: RunState, cfg: TrainConfig) -> None:

@@ -16,6 +16,7 @@ from swarm_env.fileio import atomic_write_text
 from swarm_env.toml_io import parse_toml_value, read_toml
 from swarm_env.validation import dataclass_from_mapping, require_choice, require_int, require_positive
 from training.families import family_names
+from training.imitation import ImitationSection
 from training.vec_env import PROGRESS_MODES, TRAIN_SEED_LOW
 
 log = logging.getLogger("training.train")
@@ -135,7 +136,7 @@ class TrainSection:
     ray_address: str = ""
 
     def __post_init__(self) -> None:
-        require_int("train.total_steps", self.total_steps)
+        require_int("train.total_steps", self.total_steps, minimum=0)
         require_int("train.seed", self.seed, minimum=0)
         require_int("train.checkpoint_every", self.checkpoint_every)
         require_int("train.threads", self.threads)
@@ -184,15 +185,29 @@ class EvalSection:
 
 @dataclass(frozen=True)
 class TrainConfig:
-    """A whole run: ``[env]``, ``[ppo]``, ``[train]``, ``[eval]``."""
+    """A whole run: ``[env]``, ``[imitation]`` (DAgger before PPO, off by default), ``[ppo]``, ``[train]``,
+    ``[eval]``."""
 
     env: EnvSection = dc_field(default_factory=EnvSection)
     ppo: PPOSection = dc_field(default_factory=PPOSection)
     train: TrainSection = dc_field(default_factory=TrainSection)
     eval: EvalSection = dc_field(default_factory=EvalSection)
+    imitation: ImitationSection = dc_field(default_factory=ImitationSection)
+
+    def __post_init__(self) -> None:
+        if self.imitation.teacher and self.train.backend != "sb3":
+            raise ValueError(f"imitation runs with train.backend 'sb3' only, got {self.train.backend!r}")
+        if self.train.total_steps == 0 and not self.imitation.teacher:
+            raise ValueError("train.total_steps = 0 trains nothing: give a positive total_steps or imitation.teacher")
 
 
-SECTIONS: dict[str, type] = {"env": EnvSection, "ppo": PPOSection, "train": TrainSection, "eval": EvalSection}
+SECTIONS: dict[str, type] = {
+    "env": EnvSection,
+    "ppo": PPOSection,
+    "train": TrainSection,
+    "eval": EvalSection,
+    "imitation": ImitationSection,
+}
 
 
 def config_from_mapping(data: Mapping[str, Any], where: str = "config") -> TrainConfig:

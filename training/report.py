@@ -123,6 +123,14 @@ def eval_markdown(cfg: TrainConfig, result: dict[str, Any], state: RunState) -> 
         f"(collection/update = {state.collect_s / max(state.update_s, 1e-9):.2f}), validation and checkpoints "
         f"{state.other_s:.0f} s. Best validation success {state.best_val:.3f} at step {state.best_step}.",
     ]
+    if state.imitation_rows:
+        last = state.imitation_rows[-1]
+        lines += [
+            "",
+            f"Imitation before PPO (DAgger from the `{cfg.imitation.teacher}` teacher): {len(state.imitation_rows)} "
+            f"iterations, {last['samples']} labels kept, final loss {last['loss']:.4f}, {state.imitation_s:.0f} s. "
+            f"Whole training: {state.imitation_s + state.wall_s:.0f} s.",
+        ]
     return "\n".join(lines) + "\n"
 
 
@@ -141,6 +149,9 @@ def write_evaluation(out: Path, cfg: TrainConfig, result: dict[str, Any], state:
         "best_val_success": state.best_val,
         "best_step": state.best_step,
         "zero_val_success": state.zero_val,
+        "imitation_s": state.imitation_s,
+        "imitation": state.imitation_rows,
+        "total_s": state.imitation_s + state.wall_s,
         "threads": cfg.train.threads,
     }
     atomic_write_text(out / "eval.json", json.dumps(result, indent=1, default=json_default))

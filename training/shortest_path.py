@@ -77,15 +77,21 @@ class ShortestPathFollower:
         """Residuals ``(B, N, dim)`` for every agent of ``sim``."""
         cfg, pos, goal = sim.config, sim.pos, sim.goal
         grad = np.zeros_like(pos)
-        # Sampled a little off the agent, in a fixed direction: on a ridge of the map (a layout symmetric about
-        # the start-goal line) the centred differences cancel; off it, one side wins.
-        at = pos + 0.3 * self.h * _TIE_BREAK[: sim.dim]
+        to_goal = goal - pos
+        dist = np.linalg.norm(to_goal, axis=-1)
+        # Sampled a little off the agent: on a ridge of the map (a layout symmetric about the start-goal line)
+        # the centred differences cancel; off it, one side wins. In 2-D the offset is fixed in the goal frame
+        # (ahead and to the left), so the side is one a goal-frame policy can learn; in 3-D fixed in the world.
+        if sim.dim == 2:
+            e = to_goal / np.maximum(dist, 1e-9)[..., None]
+            offset = _TIE_BREAK[0] * e + _TIE_BREAK[1] * np.stack([-e[..., 1], e[..., 0]], axis=-1)
+        else:
+            offset = _TIE_BREAK
+        at = pos + 0.3 * self.h * offset
         for k in range(sim.dim):
             step = np.zeros(sim.dim)
             step[k] = self.h
             grad[..., k] = (self.maps.distance(at + step) - self.maps.distance(at - step)) / (2 * self.h)
-        to_goal = goal - pos
-        dist = np.linalg.norm(to_goal, axis=-1)
         descent = -grad
         straight = (dist < self.direct) | (np.linalg.norm(descent, axis=-1) < 1e-9)
         s = np.where(straight[..., None], to_goal, descent)

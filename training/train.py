@@ -39,6 +39,7 @@ import os
 import shutil
 import sys
 import tempfile
+import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -51,6 +52,7 @@ from training.callback import make_callback
 from training.checkpoints import RunState, atomic_save_model, resume_from, write_checkpoint, write_metrics
 from training.config import BACKENDS, DEFAULT_CONFIG, TrainConfig, apply_sets, load_config, save_config
 from training.families import family_names
+from training.imitation import imitate
 from training.report import evaluate_model, plot_curve, write_evaluation
 
 log = logging.getLogger("training.train")
@@ -75,8 +77,14 @@ def run(cfg: TrainConfig, out: Path, resume: bool = False, progress: bool = True
     model = make_model(cfg, venv, out / "tb")
     if resume and last.is_file():  # else killed before its first checkpoint: start again from step 0
         state = resume_from(model, out)
-    elif resume:
-        log.info("no checkpoint in %s yet: training from step 0 with its saved config", out)
+    else:
+        if resume:
+            log.info("no checkpoint in %s yet: training from step 0 with its saved config", out)
+        if cfg.imitation.teacher:
+            t0 = time.perf_counter()
+            state.imitation_rows = imitate(model, venv, cfg.imitation, cfg.train.seed)
+            state.imitation_s = time.perf_counter() - t0
+            write_checkpoint(model, out, state, cfg)  # a kill during PPO resumes after the imitation
     remaining = cfg.train.total_steps - model.num_timesteps
     if remaining > 0:
         callback = make_callback(cfg, out, state, val_sets, progress)

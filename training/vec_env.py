@@ -36,7 +36,7 @@ disjoint from the held-out evaluation seeds, which are below ``2**32`` (``traini
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import gymnasium
@@ -158,6 +158,8 @@ class SwarmVecEnv(SharedSlotsVecEnv):
         self._t0 = time.perf_counter()
         #: Layout seeds each world has drawn so far (for checks that training never saw a held-out seed).
         self.world_seeds_used: list[int] = []
+        #: Called with the worlds' indices after they reset (e.g. a teacher's maps, ``training.imitation``).
+        self.reset_hooks: list[Callable[[NDArray[np.intp]], None]] = []
 
     # -- seeding and resets ----------------------------------------------------------------------------
     def seed(self, seed: int | None = None) -> Sequence[int | None]:
@@ -182,6 +184,8 @@ class SwarmVecEnv(SharedSlotsVecEnv):
         self._ep_len[worlds] = 0
         if self.observer is not None:
             self.observer.reset(self.sim, worlds)
+        for hook in self.reset_hooks:
+            hook(worlds)
 
     def _observe(self) -> NDArray[np.float32]:
         obs = self.sim.observe() if self.observer is None else self.observer.features(self.sim)

@@ -1,0 +1,105 @@
+"""DAgger from the shortest-path teacher (``training.imitation``): labels, maps, config and a short run."""
+
+from __future__ import annotations
+
+import json
+import os
+
+import numpy as np
+import pytest
+
+from training import config as train_config
+from training import families
+from training import policy as trained
+from training import train as cli
+from training.evaluation import rollout
+from training.imitation import ImitationSection, Teacher
+from training.observation import ObserverConfig
+from training.shortest_path import ShortestPathFollower
+from training.vec_env import SwarmVecEnv
+
+SLOW_SCALE = float(os.environ.get("SWARM_SLOW_SCALE", "1"))
+
+
+def _trap_env(n_worlds=4):
+    cfg, sampler = families.make_family("trap_U")
+    env = SwarmVecEnv(cfg, n_worlds, sampler=sampler, observer=ObserverConfig(n_rays=8))
+    env.seed(7)
+    env.reset()
+    return env
+
+
+def test_teacher_labels_turn_back_into_the_followers_residual():
+    env = _trap_env()
+    teacher = Teacher(env, margin=0.4)
+    labels = teacher.labels().reshape(env.B, env.N, 2).astype(float)
+    world = ShortestPathFollower(margin=0.4)
+    world.reset_sim(env.sim)
+    u = world.act_sim(env.sim)
+    inside = np.all(np.abs(labels) < env.action_space.high[0] - 1e-6, axis=-1)
+    assert inside.any() and np.abs(u).max() > 0.1
+    back = env.observer.to_world(env.sim, labels)
+    np.testing.assert_allclose(back[inside], u[inside], atol=1e-5)
+    teacher.close()
+    assert env.reset_hooks == []
+
+
+def test_teacher_maps_follow_the_worlds_that_reset():
+    env = _trap_env()
+    teacher = Teacher(env, margin=0.4)
+    before = teacher.follower.maps.distance(env.sim.pos).copy()
+    env._reset_worlds(np.array([1]))  # world 1 draws a new layout; the others keep theirs
+    fresh = ShortestPathFollower(margin=0.4)
+    fresh.reset_sim(env.sim)
+    now = teacher.follower.maps.distance(env.sim.pos)
+    np.testing.assert_allclose(now, fresh.maps.distance(env.sim.pos))
+    assert not np.allclose(now[1], before[1])
+    np.testing.assert_array_equal(now[[0, 2, 3]], before[[0, 2, 3]])
+    teacher.close()
+
+
+def test_imitation_config_is_checked_and_named():
+    with pytest.raises(ValueError, match="imitation.teacher"):
+        ImitationSection(teacher="oracle")
+    with pytest.raises(ValueError, match="imitation.beta_decay"):
+        ImitationSection(teacher="shortest", beta_decay=1.5)
+    with pytest.raises(ValueError, match="imitation.iterations"):
+        train_config.config_from_mapping({"imitation": {"teacher": "shortest", "iterations": 0}})
+    with pytest.raises(ValueError, match="total_steps = 0 trains nothing"):
+        train_config.config_from_mapping({"train": {"total_steps": 0}})
+    with pytest.raises(ValueError, match="backend 'sb3' only"):
+        train_config.config_from_mapping({"imitation": {"teacher": "shortest"}, "train": {"backend": "rllib"}})
+
+
+@pytest.mark.slow
+def test_short_imitation_frees_held_out_cups_and_resumes(tmp_path):
+    """A few DAgger iterations on the cup family, no PPO: the student frees held-out cups the zero
+    residual never leaves, the run reloads, and a resume after it trains nothing again."""
+    out = tmp_path / "run"
+    iters = max(4, int(6 * SLOW_SCALE))
+    args = [
+        "--family", "cup", "--out", str(out), "--total-steps", "0", "--n-worlds", "48", "--seed", "2",
+        "--no-progress", "--set", "env.observer={n_rays=16, ray_range=8.0}",
+        "--set", 'imitation.teacher="shortest"', "--set", f"imitation.iterations={iters}",
+        "--set", "imitation.steps_per_iteration=300", "--set", "imitation.epochs=10",
+        "--set", "ppo.net_arch=[128, 128]",
+        "--set", "eval.episodes=40", "--set", "eval.easy_episodes=2",
+    ]  # fmt: skip
+    assert cli.main(args) == 0
+    result = json.loads((out / "eval.json").read_text())
+    rows = result["training"]["imitation"]
+    # (the loss may rise: later iterations label the harder states the student reaches itself)
+    assert len(rows) == iters and rows[0]["beta"] == 1.0 and all(np.isfinite(r["loss"]) for r in rows)
+    learned, zero = result["train"]["learned"]["success_rate"], result["train"]["zero"]["success_rate"]
+    assert zero == 0.0 and learned >= 0.5, (learned, zero)
+    assert "Imitation before PPO" in (out / "eval.md").read_text()
+    # The saved model acts the same when reloaded as data.
+    policy = trained.load(out)
+    cfg, sampler = families.make_family("cup")
+    seeds = list(range(200, 216))
+    assert rollout(cfg, seeds, policy, sampler)["success"].mean() >= 0.4
+    mtime = (out / "model.zip").stat().st_mtime_ns
+    assert cli.main(["--out", str(out), "--resume", "--no-progress"]) == 0
+    assert (out / "model.zip").stat().st_mtime_ns >= mtime
+    again = json.loads((out / "eval.json").read_text())
+    assert again["train"]["learned"]["success_rate"] == learned

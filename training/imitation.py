@@ -1,0 +1,189 @@
+"""DAgger from a privileged teacher: the residual policy learns to imitate the shortest-path follower.
+
+PPO from scratch on the layout mixture finds an early sidestep, not a residual that frees a trap it has
+never seen (``training/models/mix``: 45-71 % on the held-out trap shapes). The shortest-path follower
+(``training.shortest_path``) frees 90-100 % of them, but it reads the whole world; the residual sees only
+its own sensors (``training.observation``). DAgger (Ross, Gordon and Bagnell 2011) distils the one into the
+other: roll out a mixture of teacher and student (teacher share ``beta_decay ** i`` in iteration i), label
+every visited state with the teacher's residual in the goal frame, aggregate, and regress the policy's mean
+action on all labels so far. The student so learns from the states it reaches itself, stalls included.
+
+The network is the PPO model's own actor (features, actor MLP, action head), so PPO continues from it
+(``train.total_steps > 0``) or the imitated policy is the model (``train.total_steps = 0``). Only
+static goals (point goals or a target area's centre) can be taught: the teacher refuses the rest.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from swarm_env.validation import require_choice, require_int, require_positive
+from training.observation import goal_frame
+from training.shortest_path import ShortestPathFollower
+from training.vec_env import SwarmVecEnv
+
+log = logging.getLogger("training.train")
+
+TEACHERS = ("", "shortest")
+
+
+@dataclass(frozen=True)
+class ImitationSection:
+    """DAgger before PPO (module doc); ``teacher = ""`` switches it off."""
+
+    teacher: str = ""
+    iterations: int = 12
+    #: Vector-env steps per iteration (each step labels every moving slot of every world).
+    steps_per_iteration: int = 300
+    epochs: int = 4
+    batch_size: int = 4096
+    learning_rate: float = 1e-3
+    #: The teacher's share of the actions in iteration i is ``beta_decay ** i`` (all of them in the first).
+    beta_decay: float = 0.5
+    #: The aggregated dataset keeps the newest ``max_samples`` labels.
+    max_samples: int = 1_500_000
+    #: The teacher's clearance from the obstacles beyond the agent radius, m.
+    margin: float = 0.4
+
+    def __post_init__(self) -> None:
+        require_choice("imitation.teacher", self.teacher, TEACHERS)
+        for name in ("iterations", "steps_per_iteration", "epochs", "batch_size", "max_samples"):
+            require_int(f"imitation.{name}", getattr(self, name))
+        require_positive("imitation.learning_rate", self.learning_rate)
+        require_positive("imitation.margin", self.margin, allow_zero=True)
+        if not 0 <= self.beta_decay <= 1:
+            raise ValueError(f"imitation.beta_decay must be in [0, 1], got {self.beta_decay!r}")
+
+
+def sub_envs(venv: Any) -> list[SwarmVecEnv]:
+    """The ``SwarmVecEnv`` parts of a training VecEnv (a mixture's components, or the env itself)."""
+    return list(getattr(venv, "envs", [venv]))
+
+
+class Teacher:
+    """The shortest-path follower of every world of one ``SwarmVecEnv``, its maps kept current at resets."""
+
+    def __init__(self, env: SwarmVecEnv, margin: float) -> None:
+        self.env = env
+        self.follower = ShortestPathFollower(margin=margin)
+        self.follower.reset_sim(env.sim)
+        self.hook: Callable[[NDArray[np.intp]], None] = self._update
+        env.reset_hooks.append(self.hook)
+
+    def _update(self, worlds: NDArray[np.intp]) -> None:
+        self.follower.maps.update(worlds, self.env.sim.obstacles, self.env.sim.goal)
+
+    def labels(self) -> NDArray[np.float32]:
+        """The teacher's residual of every slot in the goal frame, ``(B N, 2)``, within the action box."""
+        sim = self.env.sim
+        u = self.follower.act_sim(sim)
+        _, e, e_perp = goal_frame(sim.pos, sim.goal)
+        a = np.stack([np.sum(u * e, axis=-1), np.sum(u * e_perp, axis=-1)], axis=-1)
+        bound = float(self.env.action_space.high[0])
+        return np.clip(a, -bound, bound).reshape(-1, 2).astype(np.float32)
+
+    def close(self) -> None:
+        self.env.reset_hooks.remove(self.hook)
+
+
+def policy_mean(policy: Any, obs: Any) -> Any:
+    """The SB3 actor-critic policy's mean action for an observation batch (a torch tensor)."""
+    features = policy.extract_features(obs, policy.pi_features_extractor)
+    return policy.action_net(policy.mlp_extractor.forward_actor(features))
+
+
+def imitate(model: Any, venv: Any, cfg: ImitationSection, seed: int) -> list[dict[str, Any]]:
+    """Train ``model.policy``'s actor by DAgger on ``venv`` (module doc); returns one row per iteration."""
+    import torch as th
+
+    if venv.observation_space.shape is None or int(venv.action_space.shape[0]) != 2:
+        raise ValueError("imitation needs a 2-D residual (the teacher's labels are in the 2-D goal frame)")
+    policy = model.policy
+    rng = np.random.default_rng(seed)
+    th.manual_seed(seed)
+    venv.seed(seed)
+    obs = venv.reset()
+    envs = sub_envs(venv)
+    teachers = [Teacher(env, cfg.margin) for env in envs]
+    params = [*policy.features_extractor.parameters(), *policy.mlp_extractor.policy_net.parameters()]
+    params += list(policy.action_net.parameters())
+    optim = th.optim.Adam(params, lr=cfg.learning_rate)
+    bound = float(venv.action_space.high[0])
+    data_x = np.zeros((cfg.max_samples, obs.shape[1]), np.float32)
+    data_y = np.zeros((cfg.max_samples, 2), np.float32)
+    filled, head = 0, 0
+    rows: list[dict[str, Any]] = []
+    try:
+        for it in range(cfg.iterations):
+            t0 = time.perf_counter()
+            beta = cfg.beta_decay**it
+            successes = episodes = 0
+            for _ in range(cfg.steps_per_iteration):
+                labels = np.concatenate([t.labels() for t in teachers])
+                moving = np.concatenate([~env.sim.arrived.reshape(-1) for env in envs])
+                with th.no_grad():
+                    student = policy_mean(policy, th.as_tensor(obs)).numpy()
+                take = rng.random(len(obs)) < beta
+                actions = np.clip(np.where(take[:, None], labels, student), -bound, bound)
+                n = int(moving.sum())
+                idx = (head + np.arange(n)) % cfg.max_samples
+                data_x[idx], data_y[idx] = obs[moving], labels[moving]
+                head, filled = (head + n) % cfg.max_samples, min(filled + n, cfg.max_samples)
+                obs, _, _, infos = venv.step(actions)
+                for info in infos:
+                    if "is_success" in info:
+                        episodes += 1
+                        successes += info["is_success"]
+            t1 = time.perf_counter()
+            loss = _regress(policy, optim, data_x[:filled], data_y[:filled], cfg, rng)
+            rows.append(
+                {
+                    "iteration": it,
+                    "beta": beta,
+                    "samples": filled,
+                    "episodes": episodes,
+                    "success": successes / max(episodes, 1),
+                    "loss": loss,
+                    "collect_s": t1 - t0,
+                    "fit_s": time.perf_counter() - t1,
+                }
+            )
+            log.info(
+                "imitation %d/%d: beta %.3f, %d episodes, success %.3f, %d labels, loss %.4f (%.0f + %.0f s)",
+                it + 1, cfg.iterations, beta, episodes, rows[-1]["success"], filled, loss,
+                rows[-1]["collect_s"], rows[-1]["fit_s"],
+            )  # fmt: skip
+    finally:
+        for t in teachers:
+            t.close()
+    return rows
+
+
+def _regress(policy: Any, optim: Any, x: NDArray[np.float32], y: NDArray[np.float32], cfg: ImitationSection,
+             rng: np.random.Generator) -> float:  # fmt: skip
+    """``cfg.epochs`` passes of mean-squared regression of the policy's mean on ``y``; the last pass's loss."""
+    import torch as th
+
+    xt, yt = th.as_tensor(x), th.as_tensor(y)
+    policy.set_training_mode(True)
+    loss_sum, count = 0.0, 0
+    for _ in range(cfg.epochs):
+        order = th.as_tensor(rng.permutation(len(x)))
+        loss_sum, count = 0.0, 0
+        for start in range(0, len(x), cfg.batch_size):
+            batch = order[start : start + cfg.batch_size]
+            loss = th.mean((policy_mean(policy, xt[batch]) - yt[batch]) ** 2)
+            optim.zero_grad()
+            loss.backward()
+            optim.step()
+            loss_sum += float(loss.detach()) * len(batch)
+            count += len(batch)
+    policy.set_training_mode(False)
+    return loss_sum / max(count, 1)

@@ -87,9 +87,11 @@ def test_short_imitation_frees_held_out_cups_and_resumes(tmp_path):
     ]  # fmt: skip
     assert cli.main(args) == 0
     result = json.loads((out / "eval.json").read_text())
-    rows = result["training"]["imitation"]
+    rows = [r for r in result["training"]["imitation"] if "iteration" in r]
     # (the loss may rise: later iterations label the harder states the student reaches itself)
     assert len(rows) == iters and rows[0]["beta"] == 1.0 and all(np.isfinite(r["loss"]) for r in rows)
+    values = [r["value_loss"] for r in result["training"]["imitation"] if "value_round" in r]
+    assert len(values) == 2 and all(np.isfinite(values))
     learned, zero = result["train"]["learned"]["success_rate"], result["train"]["zero"]["success_rate"]
     assert zero == 0.0 and learned >= 0.5, (learned, zero)
     assert "Imitation before PPO" in (out / "eval.md").read_text()
@@ -103,3 +105,25 @@ def test_short_imitation_frees_held_out_cups_and_resumes(tmp_path):
     assert (out / "model.zip").stat().st_mtime_ns >= mtime
     again = json.loads((out / "eval.json").read_text())
     assert again["train"]["learned"]["success_rate"] == learned
+
+
+def test_heading_block_shows_where_the_world_axes_lie():
+    from swarm_env.config import ScenarioConfig
+    from swarm_env.sim import SwarmSim
+    from training.observation import ResidualObserver
+
+    cfg = ScenarioConfig(starts=((5.0, 5.0), (5.0, 5.0 + 1.0)), goals=((5.0, 15.0), (15.0, 6.0)))
+    sim = SwarmSim(cfg, 1)
+    sim.reset([0])
+    plain, with_heading = ObserverConfig(n_rays=8), ObserverConfig(n_rays=8, heading=True)
+    assert with_heading.obs_dim == plain.obs_dim + 2 and with_heading.blocks()["heading"].stop == with_heading.obs_dim
+    obs = ResidualObserver(with_heading, 1, 2)
+    obs.reset(sim)
+    f = obs.features(sim)[0, :, with_heading.blocks()["heading"]]
+    # Agent 0 heads along +y: the x axis lies to its right (-e_perp); agent 1 heads along +x.
+    np.testing.assert_allclose(f, [[0.0, -1.0], [1.0, 0.0]], atol=1e-6)
+    other = ResidualObserver(plain, 1, 2)
+    other.reset(sim)
+    np.testing.assert_array_equal(other.features(sim), obs.features(sim)[..., :-2])
+    blank = obs.blank(obs.features(sim), ("heading",))[0, :, with_heading.blocks()["heading"]]
+    np.testing.assert_array_equal(blank, [[1.0, 0.0], [1.0, 0.0]])

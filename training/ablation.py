@@ -3,9 +3,9 @@
     python -m training.ablation --policy training/models/mix --rows 'trap_*' --rows swarm8_u --episodes 50 --out DIR
 
 The policy runs the evaluation suite's rows (``training.suite``) as trained, then with each block of its
-goal-frame observation (``training.observation``: ``rays``, ``history``, ``neighbors``) shown as an empty
-world would show it (free rays, no motion, no neighbours), on the same held-out seeds, beside the zero
-residual. Writes ``ablation.md`` and ``ablation.json`` into ``--out`` (atomically).
+goal-frame observation (``training.observation``: ``rays``, ``history``, ``neighbors``, ``heading``) shown
+as an empty world would show it (free rays, no motion, no neighbours, the goal along x), on the same
+held-out seeds, beside the zero residual. Writes ``ablation.md`` and ``ablation.json`` into ``--out`` (atomically).
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ from typing import Any
 
 from swarm_env.fileio import atomic_write_text
 
-VARIANTS = ("full", "rays", "history", "neighbors")
+VARIANTS = ("full", "rays", "history", "neighbors", "heading")
 
 
 def run(policy_path: str, rows: Sequence[str], episodes: int) -> dict[str, Any]:

@@ -63,6 +63,10 @@ def make_callback(
             self.wall0 = state.wall_s
             if state.zero_val is None and ev.validate_every:
                 state.zero_val = validate(None)
+            if state.imitation_rows and self.model.num_timesteps == 0 and state.best_step < 0 and ev.validate_every:
+                # The imitated policy PPO starts from is a candidate too: PPO must beat it to replace it.
+                state.best_val, state.best_step = validate(act_fn(self.model)), 0
+                atomic_save_model(self.model, out / "best.zip", cfg, {"best_val": state.best_val, "best_step": 0})
             self.t_mark = time.perf_counter()
             state.other_s += self.t_mark - self.seg_start
             self.t_rollout = self.t_mark

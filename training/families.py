@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from swarm_env.config import ObstacleSpec, ScenarioConfig, TargetArea
+from swarm_env.geometry import signed_distance
 from swarm_env.validation import require_int, require_positive
 
 #: The dynamics shared by the trap families (the first measured trial): traditional APF with attraction capped
@@ -413,6 +414,93 @@ class SwarmTrapFamily:
 
 
 @dataclass(frozen=True)
+class Cup3DFamily:
+    """A 3-D cup of five axis-aligned boxes (a bottom and four sides) between start and goal, its axis along
+    a random one of the six coordinate directions and its mouth towards the start. ``width``/``depth`` are
+    its inner size across/along the axis, the start ``approach`` m before the mouth (negative: inside the
+    cup), the goal ``behind`` m past the bottom, both shifted across the axis by up to ``lateral`` of half
+    the inner width; with probability ``p_clear`` the cup is moved clear of the line (the field alone
+    arrives)."""
+
+    base: ScenarioConfig
+    width: tuple[float, float] = (1.0, 4.0)
+    depth: tuple[float, float] = (0.8, 3.0)
+    wall: tuple[float, float] = (0.15, 0.45)
+    approach: tuple[float, float] = (-0.5, 3.5)
+    behind: tuple[float, float] = (0.5, 2.0)
+    lateral: float = 0.5
+    p_clear: float = 0.15
+
+    def __post_init__(self) -> None:
+        if self.base.dim != 3:
+            raise ValueError(f"cup3d needs a 3-D base scenario, got dim = {self.base.dim}")
+        for name in ("width", "depth", "wall", "behind"):
+            _check_range(name, getattr(self, name))
+        if not self.approach[1] >= self.approach[0]:
+            raise ValueError(f"approach must be (low, high) with high >= low, got {self.approach!r}")
+        if not 0 <= self.lateral < 1:
+            raise ValueError(f"lateral must be in [0, 1), got {self.lateral!r}")
+        require_positive("p_clear", self.p_clear, allow_zero=True)
+
+    def __call__(self, rng: np.random.Generator) -> ScenarioConfig:
+        low, high = np.asarray(self.base.domain_low) + 0.5, np.asarray(self.base.domain_high) - 0.5
+        for _ in range(100):
+            w, h, t = (float(rng.uniform(*r)) for r in (self.width, self.depth, self.wall))
+            ahead, back = float(rng.uniform(*self.approach)), float(rng.uniform(*self.behind))
+            ahead = max(ahead, -0.8 * h)  # a start inside stays inside
+            axis, sign = int(rng.integers(3)), float(rng.choice([-1.0, 1.0]))
+            # Local frame: coordinate 0 along the axis (mouth at 0, bottom at h), 1 and 2 across.
+            boxes = [(np.array([h + 0.5 * t, 0.0, 0.0]), np.array([0.5 * t, 0.5 * w + t, 0.5 * w + t]))]
+            for j in (1, 2):
+                for side in (1.0, -1.0):
+                    centre = np.zeros(3)
+                    centre[0], centre[j] = 0.5 * h, side * 0.5 * (w + t)
+                    half = np.array([0.5 * h, 0.5 * w + t, 0.5 * w + t])
+                    half[j] = 0.5 * t
+                    boxes.append((centre, half))
+            lat = rng.uniform(-self.lateral, self.lateral, (2, 2)) * 0.5 * w
+            start, goal = np.array([-ahead, *lat[0]]), np.array([h + t + back, *lat[1]])
+            if rng.uniform() < self.p_clear:
+                shift_across = np.zeros(3)
+                shift_across[int(rng.integers(1, 3))] = float(rng.choice([-1.0, 1.0])) * (w + 2 * t + 1.0)
+                boxes = [(c + shift_across, hh) for c, hh in boxes]
+            across = [k for k in range(3) if k != axis]
+            perm = np.zeros((3, 3))
+            perm[axis, 0], perm[across[0], 1], perm[across[1], 2] = sign, 1.0, 1.0
+            corners = [perm @ (c + hh * sgn) for c, hh in boxes for sgn in ((1, 1, 1), (-1, -1, -1))]
+            extent = np.stack([perm @ start, perm @ goal, *corners])
+            slack_low, slack_high = low - extent.min(axis=0), high - extent.max(axis=0)
+            if np.any(slack_high < slack_low):
+                continue
+            shift = rng.uniform(slack_low, slack_high)
+            specs = tuple(
+                ObstacleSpec("box", center=tuple(perm @ c + shift), half_extents=tuple(np.abs(perm) @ hh))
+                for c, hh in boxes
+            )
+            cfg = self.base.replace(
+                name="cup3d",
+                starts=(tuple(perm @ start + shift),),
+                goals=(tuple(perm @ goal + shift),),
+                obstacles=specs,
+            )
+            ends = np.asarray([*cfg.starts, *cfg.goals], float)
+            if np.all(signed_distance(ends, cfg.obstacle_arrays()) > cfg.agent_radius + 0.15):
+                return cfg
+        raise ValueError("cup3d layout does not fit the domain in 100 draws: reduce its ranges")
+
+
+#: The 3-D cup family's dynamics: ``TRAP_BASE`` in a 10 m cube (as ``sphere3d_single``).
+CUP3D_BASE: dict[str, Any] = {
+    **TRAP_BASE,
+    "dim": 3,
+    "domain_low": (0.0, 0.0, 0.0),
+    "domain_high": (10.0, 10.0, 10.0),
+    "starts": ((1.0, 1.0, 1.0),),
+    "goals": ((9.0, 9.0, 9.0),),
+}
+
+
+@dataclass(frozen=True)
 class FamilySpec:
     """A registered family: its sampler class, base scenario fields, a one-line description and the sampler's
     default parameters."""
@@ -443,6 +531,7 @@ FAMILIES: dict[str, FamilySpec] = {
         )
         for shape in TRAP_SHAPES
     },
+    "cup3d": FamilySpec(Cup3DFamily, {**CUP3D_BASE, "name": "cup3d"}, "a 3-D cup of five boxes, axis along x, y or z"),
     "clutter": FamilySpec(ClutterFamily, {**WIDE_BASE, "name": "clutter"}, "open clutter of six small obstacles"),
     "swarm_own": FamilySpec(
         SwarmTrapFamily,

@@ -8,9 +8,12 @@ other: roll out a mixture of teacher and student (teacher share ``beta_decay ** 
 every visited state with the teacher's residual in the goal frame, aggregate, and regress the policy's mean
 action on all labels so far. The student so learns from the states it reaches itself, stalls included.
 
-The network is the PPO model's own actor (features, actor MLP, action head), so PPO continues from it
-(``train.total_steps > 0``) or the imitated policy is the model (``train.total_steps = 0``). Only
-static goals (point goals or a target area's centre) can be taught: the teacher refuses the rest.
+Labels are in the policy's action frame: the goal frame with the residual observer, the world without it
+(which is how a 3-D residual learns: the observer is 2-D only). The network is the PPO model's own actor
+(features, actor MLP, action head), so PPO continues from it (``train.total_steps > 0``) or the imitated
+policy is the model (``train.total_steps = 0``); ``value_rounds`` then fits PPO's critic to the imitated
+policy's returns. Only static goals (point goals or a target area's centre) can be taught: the teacher
+refuses the rest.
 """
 
 from __future__ import annotations
@@ -51,11 +54,15 @@ class ImitationSection:
     max_samples: int = 1_500_000
     #: The teacher's clearance from the obstacles beyond the agent radius, m.
     margin: float = 0.4
+    #: Rounds of fitting PPO's value net to the imitated policy's returns afterwards (``steps_per_iteration``
+    #: steps each), so that PPO's first advantages are not those of a random critic; 0: none.
+    value_rounds: int = 2
 
     def __post_init__(self) -> None:
         require_choice("imitation.teacher", self.teacher, TEACHERS)
         for name in ("iterations", "steps_per_iteration", "epochs", "batch_size", "max_samples"):
             require_int(f"imitation.{name}", getattr(self, name))
+        require_int("imitation.value_rounds", self.value_rounds, minimum=0)
         require_positive("imitation.learning_rate", self.learning_rate)
         require_positive("imitation.margin", self.margin, allow_zero=True)
         if not 0 <= self.beta_decay <= 1:
@@ -81,13 +88,15 @@ class Teacher:
         self.follower.maps.update(worlds, self.env.sim.obstacles, self.env.sim.goal)
 
     def labels(self) -> NDArray[np.float32]:
-        """The teacher's residual of every slot in the goal frame, ``(B N, 2)``, within the action box."""
+        """The teacher's residual of every slot ``(B N, dim)`` as the policy's action: in the goal frame with the
+        residual observer (``training.observation``), else in the world; within the action box."""
         sim = self.env.sim
-        u = self.follower.act_sim(sim)
-        _, e, e_perp = goal_frame(sim.pos, sim.goal)
-        a = np.stack([np.sum(u * e, axis=-1), np.sum(u * e_perp, axis=-1)], axis=-1)
+        a = self.follower.act_sim(sim)
+        if self.env.observer is not None:
+            _, e, e_perp = goal_frame(sim.pos, sim.goal)
+            a = np.stack([np.sum(a * e, axis=-1), np.sum(a * e_perp, axis=-1)], axis=-1)
         bound = float(self.env.action_space.high[0])
-        return np.clip(a, -bound, bound).reshape(-1, 2).astype(np.float32)
+        return np.clip(a, -bound, bound).reshape(-1, sim.dim).astype(np.float32)
 
     def close(self) -> None:
         self.env.reset_hooks.remove(self.hook)
@@ -103,8 +112,6 @@ def imitate(model: Any, venv: Any, cfg: ImitationSection, seed: int) -> list[dic
     """Train ``model.policy``'s actor by DAgger on ``venv`` (module doc); returns one row per iteration."""
     import torch as th
 
-    if venv.observation_space.shape is None or int(venv.action_space.shape[0]) != 2:
-        raise ValueError("imitation needs a 2-D residual (the teacher's labels are in the 2-D goal frame)")
     policy = model.policy
     rng = np.random.default_rng(seed)
     th.manual_seed(seed)
@@ -117,7 +124,7 @@ def imitate(model: Any, venv: Any, cfg: ImitationSection, seed: int) -> list[dic
     optim = th.optim.Adam(params, lr=cfg.learning_rate)
     bound = float(venv.action_space.high[0])
     data_x = np.zeros((cfg.max_samples, obs.shape[1]), np.float32)
-    data_y = np.zeros((cfg.max_samples, 2), np.float32)
+    data_y = np.zeros((cfg.max_samples, int(venv.action_space.shape[0])), np.float32)
     filled, head = 0, 0
     rows: list[dict[str, Any]] = []
     try:
@@ -163,7 +170,55 @@ def imitate(model: Any, venv: Any, cfg: ImitationSection, seed: int) -> list[dic
     finally:
         for t in teachers:
             t.close()
+    for r in range(cfg.value_rounds):
+        t0 = time.perf_counter()
+        obs, loss = _fit_value(model, venv, obs, cfg, rng)
+        rows.append({"value_round": r, "value_loss": loss, "fit_s": time.perf_counter() - t0})
+        log.info("value warm-up %d/%d: loss %.4f (%.0f s)", r + 1, cfg.value_rounds, loss, rows[-1]["fit_s"])
     return rows
+
+
+def _fit_value(model: Any, venv: Any, obs: NDArray[np.float32], cfg: ImitationSection,
+               rng: np.random.Generator) -> tuple[NDArray[np.float32], float]:  # fmt: skip
+    """Roll the imitated policy out for ``steps_per_iteration`` steps and regress PPO's value net on the
+    discounted returns (bootstrapped from the value net at truncations and at the rollout's end)."""
+    import torch as th
+
+    policy, gamma = model.policy, float(model.gamma)
+    bound = float(venv.action_space.high[0])
+    T = cfg.steps_per_iteration
+    xs = np.zeros((T, *obs.shape), np.float32)
+    rew, boot, cont = np.zeros((3, T, len(obs)))
+    with th.no_grad():
+        for t in range(T):
+            xs[t] = obs
+            obs, r, done, infos = venv.step(np.clip(policy_mean(policy, th.as_tensor(obs)).numpy(), -bound, bound))
+            rew[t], cont[t] = r, ~done
+            for k in np.flatnonzero(done):
+                if infos[k].get("TimeLimit.truncated"):
+                    term = th.as_tensor(infos[k]["terminal_observation"][None])
+                    boot[t, k] = float(policy.predict_values(term)[0, 0])
+        ret = policy.predict_values(th.as_tensor(obs)).numpy()[:, 0].astype(float)
+    returns = np.zeros((T, len(obs)))
+    for t in range(T - 1, -1, -1):
+        ret = rew[t] + gamma * (cont[t] * ret + boot[t])
+        returns[t] = ret
+    x, y = th.as_tensor(xs.reshape(T * len(obs), -1)), th.as_tensor(returns.reshape(-1, 1), dtype=th.float32)
+    params = [*policy.mlp_extractor.value_net.parameters(), *policy.value_net.parameters()]
+    optim = th.optim.Adam(params, lr=cfg.learning_rate)
+    total = 0.0
+    for _ in range(cfg.epochs):
+        order = th.as_tensor(rng.permutation(len(x)))
+        total, count = 0.0, 0
+        for start in range(0, len(x), cfg.batch_size):
+            batch = order[start : start + cfg.batch_size]
+            loss = th.mean((policy.predict_values(x[batch]) - y[batch]) ** 2)
+            optim.zero_grad()
+            loss.backward()
+            optim.step()
+            total, count = total + float(loss.detach()) * len(batch), count + len(batch)
+        total /= max(count, 1)
+    return obs, total
 
 
 def _regress(policy: Any, optim: Any, x: NDArray[np.float32], y: NDArray[np.float32], cfg: ImitationSection,

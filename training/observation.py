@@ -13,9 +13,13 @@ it (obstacles within ``ray_range``, agents within the sensing radius, its own od
 | history | ``2 len(lags) + 1`` | displacement over the last ``lag`` steps in the current goal frame, over |
 | | | ``speed_cap lag dt``; the fraction of the longest lag already lived |
 | neighbours | ``3 k_neighbors`` | offsets of the k nearest agents in the goal frame over the sensing radius, mask |
+| heading | 2 | (optional) the world's x axis in the goal frame: where the corners of the action box lie |
 
 Every block is expressed in the frame whose first axis points at the goal, so the policy is invariant to
 the world's rotation, and its action is read in the same frame (``to_world``): ``u = a e + b e_perp``.
+The action box ``|u_x|, |u_y| <= u_max`` is fixed in the world, though: its corners, the largest pushes
+(``sqrt 2 u_max``), lie at directions the goal frame cannot see. The ``heading`` block shows them, at the
+price of invariance to turning the world (it is off by default).
 2-D only (the frame's second axis is the goal direction turned by 90 degrees).
 """
 
@@ -50,6 +54,7 @@ class ObserverConfig:
     rays: bool = True
     history: bool = True
     neighbors: bool = True
+    heading: bool = False
 
     def __post_init__(self) -> None:
         require_int("observer.n_rays", self.n_rays)
@@ -61,7 +66,7 @@ class ObserverConfig:
             require_int(f"observer.lags[{i}]", lag)
         object.__setattr__(self, "lags", lags)
         require_int("observer.k_neighbors", self.k_neighbors, minimum=0)
-        for name in ("rays", "history", "neighbors"):
+        for name in ("rays", "history", "neighbors", "heading"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"observer.{name} must be true or false, got {getattr(self, name)!r}")
 
@@ -71,13 +76,14 @@ class ObserverConfig:
         n += self.n_rays if self.rays else 0
         n += 2 * len(self.lags) + 1 if self.history else 0
         n += 3 * self.k_neighbors if self.neighbors else 0
+        n += 2 if self.heading else 0
         return n
 
     def blocks(self) -> dict[str, slice]:
-        """Column ranges of the optional blocks (``rays``, ``history``, ``neighbors``) that are on."""
+        """Column ranges of the optional blocks (``rays``, ``history``, ``neighbors``, ``heading``) that are on."""
         out, at = {}, 7
         for name, width in (("rays", self.n_rays), ("history", 2 * len(self.lags) + 1),
-                            ("neighbors", 3 * self.k_neighbors)):  # fmt: skip
+                            ("neighbors", 3 * self.k_neighbors), ("heading", 2)):  # fmt: skip
             if getattr(self, name) and width:
                 out[name] = slice(at, at + width)
                 at += width
@@ -180,11 +186,13 @@ class ResidualObserver:
             _, off, mask = k_nearest(sim.pos, k, c.sensing_radius)
             rel = _in_frame(off, e, e_perp) / c.sensing_radius  # (B, N, k, 2)
             parts += [rel.reshape(B, N, 2 * k), mask.astype(float)]
+        if cfg.heading:
+            parts.append(np.stack([e[..., 0], -e[..., 1]], axis=-1))  # x axis: along e, along e_perp
         return np.concatenate(parts, axis=-1).astype(np.float32)
 
     def blank(self, feats: NDArray[np.float32], names: tuple[str, ...]) -> NDArray[np.float32]:
         """``feats`` with the blocks ``names`` set to what an empty world shows (free rays, no motion in the
-        history, no neighbours): the input ablation of a trained policy."""
+        history, no neighbours, the goal along the x axis): the input ablation of a trained policy."""
         blocks = self.config.blocks()
         unknown = sorted(set(names) - set(blocks))
         if unknown:
@@ -192,6 +200,8 @@ class ResidualObserver:
         out = feats.copy()
         for name in names:
             out[..., blocks[name]] = 1.0 if name == "rays" else 0.0
+            if name == "heading":
+                out[..., blocks[name].start] = 1.0
         return out
 
     @staticmethod

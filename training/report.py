@@ -123,12 +123,13 @@ def eval_markdown(cfg: TrainConfig, result: dict[str, Any], state: RunState) -> 
         f"(collection/update = {state.collect_s / max(state.update_s, 1e-9):.2f}), validation and checkpoints "
         f"{state.other_s:.0f} s. Best validation success {state.best_val:.3f} at step {state.best_step}.",
     ]
-    if state.imitation_rows:
-        last = state.imitation_rows[-1]
+    dagger = [r for r in state.imitation_rows if "iteration" in r]
+    if dagger:
         lines += [
             "",
-            f"Imitation before PPO (DAgger from the `{cfg.imitation.teacher}` teacher): {len(state.imitation_rows)} "
-            f"iterations, {last['samples']} labels kept, final loss {last['loss']:.4f}, {state.imitation_s:.0f} s. "
+            f"Imitation before PPO (DAgger from the `{cfg.imitation.teacher}` teacher): {len(dagger)} iterations, "
+            f"{dagger[-1]['samples']} labels kept, final loss {dagger[-1]['loss']:.4f}, then "
+            f"{len(state.imitation_rows) - len(dagger)} rounds fitting the value net; {state.imitation_s:.0f} s. "
             f"Whole training: {state.imitation_s + state.wall_s:.0f} s.",
         ]
     return "\n".join(lines) + "\n"

@@ -127,3 +127,42 @@ def test_heading_block_shows_where_the_world_axes_lie():
     np.testing.assert_array_equal(other.features(sim), obs.features(sim)[..., :-2])
     blank = obs.blank(obs.features(sim), ("heading",))[0, :, with_heading.blocks()["heading"]]
     np.testing.assert_array_equal(blank, [[1.0, 0.0], [1.0, 0.0]])
+
+
+def test_cup3d_layouts_trap_the_field_and_keep_their_ends_clear():
+    from swarm_env.geometry import signed_distance
+
+    cfg, sampler = families.make_family("cup3d")
+    rng = np.random.default_rng(3)
+    layouts = [sampler(rng) for _ in range(40)]
+    assert len({c.starts for c in layouts}) == len(layouts)
+    for c in layouts:
+        assert c.dim == 3 and len(c.obstacles) == 5
+        ends = np.asarray([*c.starts, *c.goals])
+        assert np.all(signed_distance(ends, c.obstacle_arrays()) > c.agent_radius)
+        assert np.all((ends > 0) & (ends < 14))
+    zero = rollout(cfg, list(range(40)), None, sampler)["success"].mean()
+    assert zero <= 0.4, zero  # most layouts hold the field; the rest (cups moved clear) it passes
+    with pytest.raises(ValueError, match="3-D base"):
+        families.make_family("cup3d", dim=2, domain_low=(0.0, 0.0), domain_high=(10.0, 10.0),
+                             starts=((1.0, 1.0),), goals=((9.0, 9.0),))  # fmt: skip
+
+
+@pytest.mark.slow
+def test_recurrent_comparison_runs_both_memories_on_the_suite(tmp_path):
+    from training import recurrent
+
+    args = [
+        "--config", str(cli.Path(cli.__file__).parent / "configs" / "mix.toml"), "--steps", "512",
+        "--episodes", "2", "--rows", "free", "--rows", "trap_u", "--out", str(tmp_path),
+        "--set", 'env.mixture=[{family="trap_U", n_worlds=4, splits=1}]',
+        "--set", "ppo.n_steps=64", "--set", "ppo.batch_size=128", "--set", "ppo.n_epochs=1",
+    ]  # fmt: skip
+    assert recurrent.main(args) == 0
+    result = json.loads((tmp_path / "recurrent.json").read_text())
+    assert [r["row"] for r in result["rows"]] == ["free", "trap_u"]
+    for row in result["rows"]:
+        assert set(row["results"]) == {"zero", "mlp_history", "lstm"}
+    assert result["rows"][0]["results"]["zero"]["success"] == 1.0
+    assert "| `free` |" in (tmp_path / "recurrent.md").read_text()
+    assert recurrent.main(["--config", args[1], "--steps", "0", "--out", str(tmp_path)]) == 2

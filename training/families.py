@@ -426,10 +426,10 @@ class Cup3DFamily:
     width: tuple[float, float] = (1.0, 4.0)
     depth: tuple[float, float] = (0.8, 3.0)
     wall: tuple[float, float] = (0.15, 0.45)
-    approach: tuple[float, float] = (-0.5, 3.5)
-    behind: tuple[float, float] = (0.5, 2.0)
-    lateral: float = 0.5
-    p_clear: float = 0.15
+    approach: tuple[float, float] = (-0.5, 6.0)
+    behind: tuple[float, float] = (0.5, 4.0)
+    lateral: float = 0.8
+    p_clear: float = 0.25
 
     def __post_init__(self) -> None:
         if self.base.dim != 3:
@@ -489,12 +489,13 @@ class Cup3DFamily:
         raise ValueError("cup3d layout does not fit the domain in 100 draws: reduce its ranges")
 
 
-#: The 3-D cup family's dynamics: ``TRAP_BASE`` in a 10 m cube (as ``sphere3d_single``).
+#: The 3-D cup family's dynamics: ``TRAP_BASE`` in a 14 m cube (start-goal distances up to 13 m, as far as
+#: ``sphere3d_single``'s diagonal).
 CUP3D_BASE: dict[str, Any] = {
     **TRAP_BASE,
     "dim": 3,
     "domain_low": (0.0, 0.0, 0.0),
-    "domain_high": (10.0, 10.0, 10.0),
+    "domain_high": (14.0, 14.0, 14.0),
     "starts": ((1.0, 1.0, 1.0),),
     "goals": ((9.0, 9.0, 9.0),),
 }

@@ -83,7 +83,8 @@ def test_short_imitation_frees_held_out_cups_and_resumes(tmp_path):
         "--set", 'imitation.teacher="shortest"', "--set", f"imitation.iterations={iters}",
         "--set", "imitation.steps_per_iteration=300", "--set", "imitation.epochs=10",
         "--set", "ppo.net_arch=[128, 128]",
-        "--set", "eval.episodes=40", "--set", "eval.easy_episodes=2",
+        "--set", "eval.episodes=40", "--set", "eval.easy_episodes=2", "--set", "eval.validation_episodes=16",
+        "--set", "ppo.n_steps=32", "--set", "ppo.batch_size=256",
     ]  # fmt: skip
     assert cli.main(args) == 0
     result = json.loads((out / "eval.json").read_text())
@@ -105,6 +106,12 @@ def test_short_imitation_frees_held_out_cups_and_resumes(tmp_path):
     assert (out / "model.zip").stat().st_mtime_ns >= mtime
     again = json.loads((out / "eval.json").read_text())
     assert again["train"]["learned"]["success_rate"] == learned
+    # PPO continues from the imitated policy, which is validated first as the candidate PPO must beat.
+    assert cli.main(["--out", str(out), "--resume", "--total-steps", "1536", "--no-progress"]) == 0
+    metrics = (out / "metrics.csv").read_text().splitlines()
+    assert metrics[1].startswith("0,") and metrics[1].split(",")[-1] != ""
+    final = json.loads((out / "eval.json").read_text())
+    assert final["training"]["env_steps"] >= 1536 and len(final["training"]["imitation"]) == len(rows) + 2
 
 
 def test_heading_block_shows_where_the_world_axes_lie():

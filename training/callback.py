@@ -66,6 +66,9 @@ def make_callback(
             if state.imitation_rows and self.model.num_timesteps == 0 and state.best_step < 0 and ev.validate_every:
                 # The imitated policy PPO starts from is a candidate too: PPO must beat it to replace it.
                 state.best_val, state.best_step = validate(act_fn(self.model)), 0
+                nan = float("nan")  # no training episodes yet: only the validation point
+                state.rows.append({"steps": 0, "wall_s": state.wall_s, "success": nan, "ep_reward": nan,
+                                   "ep_length": nan, "collect_fps": nan, "val_success": state.best_val})  # fmt: skip
                 atomic_save_model(self.model, out / "best.zip", cfg, {"best_val": state.best_val, "best_step": 0})
             self.t_mark = time.perf_counter()
             state.other_s += self.t_mark - self.seg_start

@@ -173,3 +173,27 @@ def test_recurrent_comparison_runs_both_memories_on_the_suite(tmp_path):
     assert result["rows"][0]["results"]["zero"]["success"] == 1.0
     assert "| `free` |" in (tmp_path / "recurrent.md").read_text()
     assert recurrent.main(["--config", args[1], "--steps", "0", "--out", str(tmp_path)]) == 2
+
+
+# -- the shipped imitation models ------------------------------------------------------------------------
+MODELS = cli.Path(cli.__file__).parent / "models"
+
+
+def test_shipped_imitation_models_free_held_out_traps_and_keep_easy_cases():
+    """The suite's own held-out generators (no seed or code shared with training), 16 episodes a row."""
+    import torch
+
+    from training import suite
+
+    torch.set_num_threads(1)
+    policies = {"mix_dagger": str(MODELS / "mix_dagger"), "cup3d": str(MODELS / "cup3d_dagger")}
+    rows = suite.select_rows(["trap_v", "trap_l", "clutter", "scenario:apf_vs_nf_c", "trap3d_u",
+                              "scenario:sphere3d_single"])  # fmt: skip
+    res = {r["row"]: r["results"] for r in suite.run_suite(policies, rows, 16, baselines=("zero",))["rows"]}
+    for row in ("trap_v", "trap_l"):
+        assert res[row]["zero"]["success"] == 0.0 and res[row]["mix_dagger"]["success"] >= 0.45, res[row]
+    for row in ("clutter", "scenario:apf_vs_nf_c"):
+        assert res[row]["mix_dagger"]["success"] >= res[row]["zero"]["success"] == 1.0, res[row]
+    assert res["trap3d_u"]["zero"]["success"] == 0.0 and res["trap3d_u"]["cup3d"]["success"] >= 0.45
+    assert res["scenario:sphere3d_single"]["cup3d"]["success"] == 1.0
+    assert "refused" in res["trap3d_u"]["mix_dagger"] and "refused" in res["trap_v"]["cup3d"]

@@ -6,6 +6,7 @@
     swarm-train --out runs/cup --resume                 # continue from runs/cup/checkpoints/last.zip
     swarm-train --out runs/cup --resume --total-steps 4000000   # ... and train longer
     swarm-train --backend rllib --env-runners 2 --out runs/cup_rllib   # RLlib PPO on Ray (training.rllib_backend)
+    swarm-train --config training/configs/mix_dagger.toml --out runs/mix_dagger   # DAgger from a teacher, no PPO
 
 One shared MLP policy acts for every agent of every world (``training.vec_env.SwarmVecEnv``). The run
 folder ``--out`` gets: ``config.toml`` (the full resolved config), ``tb/`` (TensorBoard),
@@ -20,6 +21,8 @@ the model, its config (and the scenario it resolved to), the evaluation and the 
 
 Config file sections (every key optional; defaults in the dataclasses below): ``[env]`` (family or
 scenario, field, n_worlds, progress, grid_cell, ``overrides`` for scenario fields, ``family_params``),
+``[imitation]`` (DAgger from the shortest-path teacher before PPO, ``training.imitation``; off unless
+``teacher = "shortest"``; with ``train.total_steps = 0`` the imitated policy is the model),
 ``[ppo]`` (SB3 PPO hyper-parameters and ``net_arch``), ``[train]`` (total_steps, seed, checkpoint_every,
 threads, backend, env_runners, ray_address), ``[eval]`` (episodes, test_seed, validate_every,
 validation_episodes, validation_seed, keep, easy, easy_episodes). ``--set section.key=value`` overrides any

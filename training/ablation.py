@@ -38,15 +38,10 @@ def run(policy_path: str, rows: Sequence[str], episodes: int) -> dict[str, Any]:
     return suite.run_suite(policies, rows=suite.select_rows(list(rows)), episodes=episodes, baselines=("zero",))
 
 
-def markdown(res: dict[str, Any], policy_path: str, episodes: int) -> str:
-    """One line per suite row: success (and agents arrived) of zero, full and each blanked variant."""
+def success_table(res: dict[str, Any]) -> list[str]:
+    """A suite result as a Markdown table: per row, each policy's success % [Wilson 95 %] and agents arrived."""
     labels = [k for k in res["rows"][0]["results"]] if res["rows"] else []
-    lines = [
-        f"# Input ablation of `{policy_path}` ({episodes} episodes per row, the suite's held-out seeds)",
-        "",
-        "| row | " + " | ".join(labels) + " |",
-        "| --- |" + " --- |" * len(labels),
-    ]
+    lines = ["| row | " + " | ".join(labels) + " |", "| --- |" + " --- |" * len(labels)]
     for row in res["rows"]:
         cells = []
         for label in labels:
@@ -54,11 +49,19 @@ def markdown(res: dict[str, Any], policy_path: str, episodes: int) -> str:
             if "success" not in r:
                 cells.append("refused")
                 continue
-            cell = f"{100 * r['success']:.1f} %"
+            lo, hi = r["success_ci"]
+            cell = f"{100 * r['success']:.1f} % [{100 * lo:.1f}, {100 * hi:.1f}]"
             if r.get("arrived") is not None and r["arrived"] < 1:
                 cell += f" ({100 * r['arrived']:.0f} % arrived)"
             cells.append(cell)
         lines.append(f"| `{row['row']}` | " + " | ".join(cells) + " |")
+    return lines
+
+
+def markdown(res: dict[str, Any], policy_path: str, episodes: int) -> str:
+    """One line per suite row: success (and agents arrived) of zero, full and each blanked variant."""
+    lines = [f"# Input ablation of `{policy_path}` ({episodes} episodes per row, the suite's held-out seeds)", ""]
+    lines += success_table(res)
     lines += ["", "`no_X`: the same trained policy with block X of its observation shown empty."]
     return "\n".join(lines) + "\n"
 

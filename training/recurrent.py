@@ -124,7 +124,8 @@ def run(cfg: TrainConfig, steps: int, lstm: int, rows: Sequence[str], episodes: 
 
 
 def render(result: dict[str, Any], command: str) -> str:
-    names = ("zero", "mlp_history", "lstm")
+    from training.ablation import success_table
+
     t = result["training"]
     lines = [
         "# Memory: progress-history features (MLP PPO) against a recurrent policy (RecurrentPPO, no history)",
@@ -132,19 +133,8 @@ def render(result: dict[str, Any], command: str) -> str:
         f"Command: `{command}`. Both trained for {t['steps']} agent-steps from the same seed; training wall time "
         f"{t['wall_s']['mlp_history']:.0f} s (MLP) and {t['wall_s']['lstm']:.0f} s (LSTM, {t['lstm_hidden']} units).",
         "",
-        "| row | " + " | ".join(names) + " |",
-        "| --- |" + " --- |" * len(names),
     ]
-    for row in result["rows"]:
-        cells = []
-        for n in names:
-            r = row["results"][n]
-            cells.append(
-                f"{100 * r['success']:.1f} % [{100 * r['success_ci'][0]:.1f}, {100 * r['success_ci'][1]:.1f}] "
-                f"({100 * r['arrived']:.0f} % arrived)"
-            )
-        lines.append(f"| `{row['row']}` | " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n"
+    return "\n".join(lines + success_table(result)) + "\n"
 
 
 def main(argv: Sequence[str] | None = None) -> int:

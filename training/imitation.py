@@ -28,7 +28,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 from swarm_env.validation import require_choice, require_int, require_positive
-from training.observation import goal_frame
 from training.shortest_path import ShortestPathFollower
 from training.vec_env import SwarmVecEnv
 
@@ -93,8 +92,7 @@ class Teacher:
         sim = self.env.sim
         a = self.follower.act_sim(sim)
         if self.env.observer is not None:
-            _, e, e_perp = goal_frame(sim.pos, sim.goal)
-            a = np.stack([np.sum(a * e, axis=-1), np.sum(a * e_perp, axis=-1)], axis=-1)
+            a = self.env.observer.to_goal_frame(sim, a)
         bound = float(self.env.action_space.high[0])
         return np.clip(a, -bound, bound).reshape(-1, sim.dim).astype(np.float32)
 

@@ -205,6 +205,12 @@ class ResidualObserver:
         return out
 
     @staticmethod
+    def to_goal_frame(sim: SwarmSim, u: Array) -> Array:
+        """World residuals ``(B, N, 2)`` as actions in the goal frame (the inverse turn of ``to_world``)."""
+        _, e, e_perp = goal_frame(sim.pos, sim.goal)
+        return _in_frame(u, e, e_perp)
+
+    @staticmethod
     def to_world(sim: SwarmSim, a: Array) -> Array:
         """Actions ``(B, N, 2)`` read in the goal frame, as world residuals clipped to ``+-u_max`` per axis."""
         _, e, e_perp = goal_frame(sim.pos, sim.goal)

@@ -66,17 +66,20 @@ class SimActor:
         self.observer.reset(sim)
         self._fresh = True
 
-    def act_sim(self, sim: Any) -> NDArray[np.float64]:
+    def features(self, sim: Any) -> NDArray[np.float32]:
+        """The step's observations ``(B N, obs_dim)``: the history updated with the last step, blanked blocks."""
         if self.observer is None:
-            raise ValueError("SimActor.act_sim called before reset_sim")
+            raise ValueError(f"{type(self).__name__}.act_sim called before reset_sim")
         if not self._fresh:
             self.observer.push(sim)
         self._fresh = False
         feats = self.observer.features(sim)
         if self.blank:
             feats = self.observer.blank(feats, self.blank)
-        feats = feats.reshape(sim.B * sim.N, -1)
-        a, _ = self.model.predict(feats, deterministic=True)
+        return feats.reshape(sim.B * sim.N, -1)
+
+    def act_sim(self, sim: Any) -> NDArray[np.float64]:
+        a, _ = self.model.predict(self.features(sim), deterministic=True)
         return self.observer.to_world(sim, np.asarray(a, float).reshape(sim.B, sim.N, 2))
 
 

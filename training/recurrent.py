@@ -47,13 +47,7 @@ class RecurrentActor(SimActor):
         self._start = np.ones(sim.B * sim.N, bool)
 
     def act_sim(self, sim: Any) -> NDArray[np.float64]:
-        if self.observer is None:
-            raise ValueError("RecurrentActor.act_sim called before reset_sim")
-        if not self._fresh:
-            self.observer.push(sim)
-        self._fresh = False
-        feats = self.observer.features(sim).reshape(sim.B * sim.N, -1)
-        a, self._state = self.model.predict(feats, self._state, self._start, deterministic=True)
+        a, self._state = self.model.predict(self.features(sim), self._state, self._start, deterministic=True)
         self._start = np.zeros_like(self._start)
         return self.observer.to_world(sim, np.asarray(a, float).reshape(sim.B, sim.N, 2))
 

@@ -58,14 +58,21 @@ def free_edge_points(closest: Array, center: Array, half: Array, parked: NDArray
     hx, hy = half[..., 0], half[..., 1]  # (B, 1)
     perimeter = 4 * (hx + hy)
     s = perimeter_coordinate(snap_to_boundary(closest - center, hx, hy), hx, hy)  # (B, N)
-    # Candidates: the agent's own point and the points one gap either side of every parked agent.
-    around = np.concatenate([s - gap, s + gap], axis=-1)[:, None, :]
-    cand = np.concatenate([s[..., None], np.broadcast_to(around, (B, N, 2 * N))], axis=-1)
-    cand = np.mod(cand, perimeter[..., None])
-    # Arc distance from every candidate to every parked agent (B, N, C, N); agents still moving do not count.
-    apart = arc(cand[..., None], s[:, None, None, :], perimeter[..., None, None])
-    free = np.all((apart >= gap - 1e-9) | ~parked[:, None, None, :], axis=-1)
-    free[..., 1:] &= np.concatenate([parked, parked], axis=-1)[:, None, :]
+    # Candidates: the agent's own point and the points one gap either side of every parked agent. Whether a
+    # point is free (at least ``gap`` from every parked agent; agents still moving do not count) does not
+    # depend on who asks, so the shared candidates are checked once per world: O(N^2), not O(N^3).
+    shared = np.mod(np.concatenate([s - gap, s + gap], axis=-1), perimeter)  # (B, 2N)
+    own = np.mod(s, perimeter)  # (B, N)
+    blocked = ~parked[:, None, :]
+
+    def is_free(points: Array) -> NDArray[np.bool_]:
+        """(B, P) arc lengths -> (B, P): no parked agent within ``gap``."""
+        apart = arc(points[..., None], s[:, None, :], perimeter[..., None])
+        return np.all((apart >= gap - 1e-9) | blocked, axis=-1)
+
+    shared_free = is_free(shared) & np.concatenate([parked, parked], axis=-1)
+    cand = np.concatenate([own[..., None], np.broadcast_to(shared[:, None, :], (B, N, 2 * N))], axis=-1)
+    free = np.concatenate([is_free(own)[..., None], np.broadcast_to(shared_free[:, None, :], (B, N, 2 * N))], axis=-1)
     cost = np.where(free, arc(cand, s[..., None], perimeter[..., None]), np.inf)
     best = np.take_along_axis(cand, np.argmin(cost, axis=-1)[..., None], axis=-1)[..., 0]
     best = np.where(np.isfinite(cost.min(axis=-1)), best, s)

@@ -112,3 +112,30 @@ def test_seed004_stop_rule_and_tracking_metrics():
     # The target moved while the drone chased it: its recorded goal is not the start's.
     assert np.linalg.norm(ep.goal[-1, 0] - np.asarray(cfg.goals[0])) > 1.0
     assert per_agent["collisions_obstacle"][0] == 0
+
+
+def test_free_edge_points_match_a_per_agent_search():
+    """The batched search (shared candidates checked once per world) against a loop over agents: for each
+    moving agent, the nearest of its own point and the points one gap either side of a parked agent that
+    is at least ``gap`` from every parked agent; its own point if none is."""
+    from swarm_env.perimeter import arc, free_edge_points, perimeter_coordinate, perimeter_point, snap_to_boundary
+
+    rng = np.random.default_rng(4)
+    for _ in range(60):
+        B, N = int(rng.integers(1, 3)), int(rng.integers(1, 10))
+        center, half = rng.uniform(-2, 2, (B, 1, 2)), rng.uniform(0.3, 3, (B, 1, 2))
+        closest = center + rng.uniform(-1.2, 1.2, (B, N, 2)) * half
+        parked, gap = rng.random((B, N)) < 0.6, float(rng.uniform(0.05, 1.0))
+        got = free_edge_points(closest, center, half, parked, gap)
+        for b in range(B):
+            hx, hy = half[b, 0]
+            per = 4 * (hx + hy)
+            s = perimeter_coordinate(snap_to_boundary(closest[b] - center[b], hx, hy), hx, hy)
+            for i in range(N):
+                if parked[b, i]:
+                    np.testing.assert_array_equal(got[b, i], closest[b, i])
+                    continue
+                cands = [s[i] % per] + [(s[j] + d) % per for d in (-gap, gap) for j in range(N) if parked[b, j]]
+                ok = [c for c in cands if all(arc(c, s[j], per) >= gap - 1e-9 for j in range(N) if parked[b, j])]
+                best = min(ok, key=lambda c: arc(c, s[i], per)) if ok else s[i]
+                np.testing.assert_allclose(got[b, i], center[b, 0] + perimeter_point(best, hx, hy), atol=1e-9)

@@ -192,10 +192,10 @@ def _fit_value(model: Any, venv: Any, obs: NDArray[np.float32], cfg: ImitationSe
             xs[t] = obs
             obs, r, done, infos = venv.step(np.clip(policy_mean(policy, th.as_tensor(obs)).numpy(), -bound, bound))
             rew[t], cont[t] = r, ~done
-            for k in np.flatnonzero(done):
-                if infos[k].get("TimeLimit.truncated"):
-                    term = th.as_tensor(infos[k]["terminal_observation"][None])
-                    boot[t, k] = float(policy.predict_values(term)[0, 0])
+            cut = [k for k in np.flatnonzero(done) if infos[k].get("TimeLimit.truncated")]
+            if cut:  # one batched critic call for every slot the horizon cut this step
+                term = th.as_tensor(np.stack([infos[k]["terminal_observation"] for k in cut]))
+                boot[t, cut] = policy.predict_values(term).numpy()[:, 0]
         ret = policy.predict_values(th.as_tensor(obs)).numpy()[:, 0].astype(float)
     returns = np.zeros((T, len(obs)))
     for t in range(T - 1, -1, -1):

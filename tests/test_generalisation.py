@@ -205,6 +205,47 @@ def test_mixture_config_is_validated():
         train_config.config_from_mapping({"env": {"observer": {"n_rays": -3}}})
 
 
+def test_gain_ranges_widen_the_draws_and_the_defaults_draw_as_before():
+    from training.mixture import GainRanges, field_gains
+
+    # The defaults draw u_max and then the field's three gains, as configs written before the ranges did.
+    rng, legacy = np.random.default_rng(3), np.random.default_rng(3)
+    g = field_gains("tapf", rng)
+    assert g["u_max"] == legacy.uniform(1.0, 1.5)
+    assert [g["field_params"][k] for k in ("k_att", "k_rep", "d0")] == [
+        legacy.uniform(0.3, 1.0),
+        legacy.uniform(0.5, 2.0),
+        legacy.uniform(0.7, 1.5),
+    ]
+    assert g["field_params"]["att_cap"] == 2.0 and rng.uniform() == legacy.uniform()
+    wide = GainRanges(u_max=(1.0, 2.0), att_cap=(0.8, 2.0))
+    draws = [field_gains("tapf", np.random.default_rng(k), wide) for k in range(200)]
+    u = np.array([d["u_max"] for d in draws])
+    cap = np.array([d["field_params"]["att_cap"] for d in draws])
+    assert u.min() >= 1.0 and u.max() <= 2.0 and u.max() > 1.9 and cap.min() < 0.9 and cap.max() > 1.9
+    env = MixtureVecEnv([Component("trap_U", n_worlds=2, splits=2)], ObserverConfig(n_rays=8), gains=wide)
+    assert env.action_space.high[0] == np.float32(2.0)  # the box is the widest u_max
+    for bad, where in (({"u_max": [2.0, 1.0]}, "gains.u_max"), ({"att_cap": "x"}, "att_cap"),
+                       ({"u_max": [0.0, 1.0]}, "gains.u_max"), ({"cap": [1, 2]}, "unknown")):  # fmt: skip
+        with pytest.raises(ValueError, match=where):
+            train_config.config_from_mapping({"env": {"family": "", "mixture": [{"family": "trap_U"}], "gains": bad}})
+    with pytest.raises(ValueError, match="env.gains applies to a mixture only"):
+        train_config.config_from_mapping({"env": {"gains": {"u_max": [1.0, 2.0]}}})
+
+
+def test_authority_input_saturates_at_the_speed_cap():
+    # single_robot: u_max 1 m/s over a 0.2 m/s cap. Past the cap a wider box adds nothing the cap lets
+    # through, so the input reads 1, inside the range the policy trained on, not 5.
+    from swarm_env.scenarios import get_scenario
+
+    for name, expected in (("single_robot", 1.0), ("hpf_area", 0.5)):
+        sim = SwarmSim(get_scenario(name))
+        sim.reset(seeds=[0])
+        obs = ResidualObserver(ObserverConfig(n_rays=4), 1, sim.N)
+        obs.reset(sim)
+        assert np.all(obs.features(sim)[..., 1] == np.float32(expected))
+
+
 def test_short_mixture_run_reloads_with_its_observer(tmp_path):
     out = tmp_path / "run"
     args = [

@@ -63,6 +63,8 @@ def test_imitation_config_is_checked_and_named():
         ImitationSection(teacher="oracle")
     with pytest.raises(ValueError, match="imitation.beta_decay"):
         ImitationSection(teacher="shortest", beta_decay=1.5)
+    with pytest.raises(ValueError, match="imitation.final_lr_fraction"):
+        ImitationSection(teacher="shortest", final_lr_fraction=0.0)
     with pytest.raises(ValueError, match="imitation.iterations"):
         train_config.config_from_mapping({"imitation": {"teacher": "shortest", "iterations": 0}})
     with pytest.raises(ValueError, match="total_steps = 0 trains nothing"):
@@ -82,6 +84,7 @@ def test_short_imitation_frees_held_out_cups_and_resumes(tmp_path):
         "--no-progress", "--set", "env.observer={n_rays=16, ray_range=8.0}",
         "--set", 'imitation.teacher="shortest"', "--set", f"imitation.iterations={iters}",
         "--set", "imitation.steps_per_iteration=300", "--set", "imitation.epochs=10",
+        "--set", "imitation.final_lr_fraction=0.1",
         "--set", "ppo.net_arch=[128, 128]",
         "--set", "eval.episodes=40", "--set", "eval.easy_episodes=2", "--set", "eval.validation_episodes=16",
         "--set", "ppo.n_steps=32", "--set", "ppo.batch_size=256",
@@ -91,6 +94,8 @@ def test_short_imitation_frees_held_out_cups_and_resumes(tmp_path):
     rows = [r for r in result["training"]["imitation"] if "iteration" in r]
     # (the loss may rise: later iterations label the harder states the student reaches itself)
     assert len(rows) == iters and rows[0]["beta"] == 1.0 and all(np.isfinite(r["loss"]) for r in rows)
+    rates = [r["learning_rate"] for r in rows]  # the linear decay to a tenth
+    assert rates[0] == pytest.approx(1e-3) and rates[-1] == pytest.approx(1e-4) and rates == sorted(rates)[::-1]
     values = [r["value_loss"] for r in result["training"]["imitation"] if "value_round" in r]
     assert len(values) == 2 and all(np.isfinite(values))
     learned, zero = result["train"]["learned"]["success_rate"], result["train"]["zero"]["success_rate"]

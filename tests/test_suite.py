@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 from pathlib import Path
 
 import numpy as np
@@ -245,6 +246,44 @@ def test_several_learned_policies_get_a_verdict_each_and_a_joint_table():
     row = res["rows"][0]
     assert set(row["verdicts"]) == {"a", "b"} and row["results"]["a"] == row["results"]["b"]
     md = suite.render_markdown(res, {})
-    assert "## Learned policies together" in md and "| `free` | 100.0 | 100.0 | 100.0 |" in md
+    assert "## Learned policies together" in md and re.search(
+        r"\| `free` \| 100.0( F)? \| 100.0( F)? \| 100.0 \(100.0-100.0\) \| [02] of 2 \|", md
+    )
     with pytest.raises(ValueError, match="clash"):
         suite.run_suite({"zero": str(MODEL)}, suite.select_rows(["free"]), 1)
+
+
+def test_shortest_path_plans_to_a_target_area_round_parked_agents():
+    # hpf_multi: four robots, one area, arrived robots repel. Aimed at the area's centre and cancelling the
+    # field's sideways pull everywhere, the teacher parked its first robots in a wall across the last one's
+    # way (2 % of episodes all arrived); planned to the area, round the parked robots, leaving the field alone
+    # where it already heads along the path, it brings every robot in.
+    sim = SwarmSim(get_scenario("hpf_multi"), n_worlds=8)
+    sim.reset(seeds=list(range(8)))
+    teacher = ShortestPathFollower()
+    teacher.reset_sim(sim)
+    for _ in range(sim.config.horizon):
+        sim.step(teacher.act_sim(sim))
+    assert sim.arrived.all()
+    assert teacher._parked.sum() == sim.arrived.sum()  # every arrival became an obstacle of the maps
+
+
+def test_shortest_path_leaves_a_field_that_heads_along_the_path_alone():
+    cfg = get_scenario("single_robot").replace(obstacles=())
+    sim = SwarmSim(cfg)
+    sim.reset(seeds=[0])
+    sim.set_positions(np.array([[[2.0, 2.3]]]))
+    # In sight of the goal the path is the straight line, along the field: no residual at all.
+    teacher = ShortestPathFollower()
+    teacher.reset_sim(sim)
+    np.testing.assert_allclose(teacher.act_sim(sim)[0, 0], 0.0, atol=1e-12)
+    # The grid map's own descent runs some 20 degrees off the line here (eight neighbour directions): a
+    # field within acos(agree) of it keeps its sideways part, a stricter agree cancels it.
+    for agree, kept in ((0.5, True), (1.0, False)):
+        teacher = ShortestPathFollower(agree=agree)
+        teacher.reset_sim(sim)
+        teacher._in_sight = lambda sim, dist: np.zeros(dist.shape, bool)
+        u = teacher.act_sim(sim)[0, 0]
+        assert (np.linalg.norm(u) < 1e-9) == kept
+    with pytest.raises(ValueError, match="agree"):
+        ShortestPathFollower(agree=1.5)

@@ -68,6 +68,28 @@ def test_geodesic_goes_round_a_wall():
     assert np.isfinite(inside)
 
 
+def test_geodesic_map_to_a_target_area_and_round_parked_discs():
+    # The area [4, 6]^2 is the goal as a whole: zero inside, the distance to the box outside (free space,
+    # along an axis), and a ring of parked discs round the point of entry sends the way round them.
+    grid = geodesic.Grid.over(np.zeros(2), np.full(2, 10.0), 0.25)
+    free = np.zeros(grid.shape, bool)
+    dmap = geodesic.distance_map(grid, free, np.array([5.0, 5.0]), half=np.array([1.0, 1.0]))
+    at = geodesic.interpolate(np.stack([dmap] * 3), grid, np.array([[5.0, 5.0], [1.125, 5.0], [5.0, 8.875]]))
+    np.testing.assert_allclose(at, [0.0, 4.0 - 1.125, 8.875 - 6.0], atol=0.13)
+    maps = geodesic.GeodesicMaps(np.zeros(2), np.full(2, 10.0), 0.25, 0.1, 1, 2)
+    goals = np.full((1, 2, 2), 5.0)
+    maps.update(np.array([0]), Obstacles.empty(2, (1,)), goals, np.ones((1, 2)))
+    before = maps.distance(np.array([[[2.0, 5.0], [2.0, 5.0]]]))[0, 0]
+    wall = np.stack([np.full(9, 4.0), np.linspace(3.5, 6.5, 9)], axis=-1)  # parked across the left side
+    maps.update(np.array([0]), Obstacles.empty(2, (1,)), goals, np.ones((1, 2)), [wall], 0.1)
+    after = maps.distance(np.array([[[2.0, 5.0], [2.0, 5.0]]]))[0, 0]
+    assert before == pytest.approx(2.0, abs=0.13) and after > before + 1.0
+    # Discs that cover the whole area are dropped rather than leave no goal.
+    cover = np.stack(np.meshgrid(np.linspace(3.8, 6.2, 9), np.linspace(3.8, 6.2, 9)), -1).reshape(-1, 2)
+    maps.update(np.array([0]), Obstacles.empty(2, (1,)), goals, np.ones((1, 2)), [cover], 0.1)
+    assert maps.distance(np.array([[[2.0, 5.0], [2.0, 5.0]]]))[0, 0] == pytest.approx(before, abs=1e-9)
+
+
 def test_interpolation_is_exact_on_a_linear_map():
     grid = geodesic.Grid.over(np.zeros(2), np.array([4.0, 3.0]), 0.5)
     c = grid.centres().reshape(*grid.shape, 2)

@@ -55,9 +55,10 @@ def observer_config(env: EnvSection) -> Any:
 def make_vec_env(env: EnvSection) -> Any:
     """The SB3 VecEnv of ``env``."""
     if env.mixture:
-        from training.mixture import MixtureVecEnv
+        from training.mixture import GainRanges, MixtureVecEnv
 
-        return MixtureVecEnv(env._components, observer_config(env), env.mix_seed, env.grid_cell)
+        gains = GainRanges(**env.gains)
+        return MixtureVecEnv(env._components, observer_config(env), env.mix_seed, env.grid_cell, gains)
     scenario, sampler = build_scenario(env)
     return SwarmVecEnv(
         scenario,

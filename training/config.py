@@ -49,6 +49,9 @@ class EnvSection:
     #: The residual observer's settings (``training.observation.ObserverConfig``); {} keeps the env's
     #: observation. A mixture always uses the observer.
     observer: Mapping[str, Any] | None = None
+    #: The mixture's randomised ranges (``training.mixture.GainRanges``: ``u_max``, ``att_cap``); {} keeps
+    #: the defaults.
+    gains: Mapping[str, Any] = dc_field(default_factory=dict)
 
     def __post_init__(self) -> None:
         given = [bool(self.family), bool(self.scenario), bool(self.mixture)]
@@ -57,7 +60,7 @@ class EnvSection:
                 f"env: give exactly one of family, scenario and mixture, got family={self.family!r}, "
                 f"scenario={self.scenario!r}, mixture with {len(self.mixture)} components"
             )
-        from training.mixture import Component
+        from training.mixture import Component, GainRanges
         from training.observation import ObserverConfig
 
         comps = []
@@ -68,6 +71,13 @@ class EnvSection:
         object.__setattr__(self, "mixture", tuple(dict(c) for c in self.mixture))
         object.__setattr__(self, "_components", tuple(comps))
         require_int("env.mix_seed", self.mix_seed, minimum=0)
+        if not isinstance(self.gains, Mapping):
+            raise ValueError(f"env.gains must be a table, got {self.gains!r}")
+        if self.gains and not self.mixture:
+            raise ValueError(f"env.gains applies to a mixture only, got {dict(self.gains)!r} without env.mixture")
+        gains = {k: tuple(v) if isinstance(v, list) else v for k, v in self.gains.items()}
+        dataclass_from_mapping(GainRanges, gains, "env.gains")
+        object.__setattr__(self, "gains", gains)
         if self.observer is not None:
             obs = dict(self.observer)
             if "lags" in obs:

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -88,18 +89,26 @@ class _GridGraph:
         self.indptr = np.searchsorted(self.src, np.arange(grid.size + 1)).astype(np.int64)
         self.centres = grid.centres()
 
-    def distances(self, blocked: NDArray[np.bool_], goal: Array) -> Array:
-        """Geodesic distance ``(size,)`` from ``goal`` ``(dim,)`` to every cell centre (blocked cells: huge)."""
+    def distances(self, blocked: NDArray[np.bool_], goal: Array, half: Array | None = None) -> Array:
+        """Geodesic distance ``(size,)`` from ``goal`` ``(dim,)`` to every cell centre (blocked cells: huge); with
+        ``half`` ``(dim,)``, from the box ``goal +- half`` (a target area: every free cell inside is a source)."""
         grid = self.grid
         free = ~blocked.reshape(-1)
         weight = np.where(free[self.src] & free[self.dst], self.length, _BLOCKED_WEIGHT)
-        # Virtual source V = size, joined to the free cells within 1.5 cells of the goal by exact distances.
-        close = np.flatnonzero(np.all(np.abs(self.centres - goal) <= 1.5 * grid.cell * np.sqrt(grid.dim), axis=-1))
-        near_close = np.linalg.norm(self.centres[close] - goal, axis=-1)
-        join = close[(near_close <= 1.5 * grid.cell * np.sqrt(grid.dim)) & free[close]]
-        if join.size == 0:  # goal deep in a blocked region (closer than the inflation): join its own cell
-            join = np.array([int(np.argmin(np.linalg.norm(self.centres - goal, axis=-1)))])
-        near = np.linalg.norm(self.centres[join] - goal, axis=-1)
+        join = np.zeros(0, np.int64)
+        if half is not None:
+            inside = np.all(np.abs(self.centres - goal) <= half, axis=-1) & free
+            join = np.flatnonzero(inside)
+            near = np.zeros(join.size)
+        if join.size == 0:
+            # Virtual source V = size, joined to the free cells within 1.5 cells of the goal by exact distances.
+            reach = 1.5 * grid.cell * np.sqrt(grid.dim)
+            close = np.flatnonzero(np.all(np.abs(self.centres - goal) <= reach, axis=-1))
+            near_close = np.linalg.norm(self.centres[close] - goal, axis=-1)
+            join = close[(near_close <= reach) & free[close]]
+            if join.size == 0:  # goal deep in a blocked region (closer than the inflation): join its own cell
+                join = np.array([int(np.argmin(np.linalg.norm(self.centres - goal, axis=-1)))])
+            near = np.linalg.norm(self.centres[join] - goal, axis=-1)
         n = grid.size + 1
         indptr = np.concatenate([self.indptr, [self.indptr[-1] + join.size]])
         indices = np.concatenate([self.dst, join])
@@ -142,10 +151,14 @@ def blocked_cells(grid: Grid, obstacles: Obstacles, inflate: float, centres: Arr
     return blocked.reshape(grid.shape)
 
 
-def distance_map(grid: Grid, blocked: NDArray[np.bool_], goal: Array, graph: _GridGraph | None = None) -> Array:
-    """Geodesic distance ``grid.shape`` from ``goal`` to every cell centre, finite everywhere (see module doc)."""
+def distance_map(
+    grid: Grid, blocked: NDArray[np.bool_], goal: Array, graph: _GridGraph | None = None, half: Array | None = None
+) -> Array:
+    """Geodesic distance ``grid.shape`` from ``goal`` (or the box ``goal +- half``) to every cell centre, finite
+    everywhere (see module doc)."""
     graph = graph or _GridGraph(grid)
-    dist = graph.distances(blocked, np.asarray(goal, float)).reshape(grid.shape)
+    box = None if half is None else np.asarray(half, float)
+    dist = graph.distances(blocked, np.asarray(goal, float), box).reshape(grid.shape)
     reach = (~blocked) & (dist < _UNREACHABLE)
     if not reach.any():
         raise ValueError(f"goal {tuple(goal)} is not reachable from any free cell of the grid")
@@ -196,10 +209,35 @@ class GeodesicMaps:
         self._graph = _GridGraph(self.grid)
         self.maps = np.zeros((n_worlds, n_agents, *self.grid.shape))
 
-    def update(self, worlds: NDArray[np.intp], obstacles: Obstacles, goals: Array) -> None:
-        """Recompute the maps of ``worlds`` from batched ``obstacles`` and goals ``(B, N, dim)``."""
-        for w in np.asarray(worlds, dtype=np.intp):
+    def update(
+        self,
+        worlds: NDArray[np.intp],
+        obstacles: Obstacles,
+        goals: Array,
+        half: Array | None = None,
+        discs: Sequence[Array] | None = None,
+        disc_radius: float = 0.0,
+    ) -> None:
+        """Recompute the maps of ``worlds`` from batched ``obstacles`` and goals ``(B, N, dim)``.
+
+        With ``half`` ``(B, dim)``, each world's goals are the centre of a target area of those half extents, and
+        its one map measures the distance to the area; ``discs`` (one ``(K, dim)`` array per world of ``worlds``)
+        adds round obstacles of radius ``disc_radius`` (parked agents), dropped if they cover the whole area."""
+        for j, w in enumerate(np.asarray(worlds, dtype=np.intp)):
             blocked = blocked_cells(self.grid, world_layout(obstacles, int(w)), self.inflate, self._graph.centres)
+            if half is not None:
+                dmap = None
+                if discs is not None and len(discs[j]):
+                    gap = np.min(np.linalg.norm(self._graph.centres[:, None, :] - discs[j][None], axis=-1), axis=-1)
+                    parked = blocked | (gap < disc_radius + self.inflate + 0.5 * self.grid.cell).reshape(blocked.shape)
+                    try:
+                        dmap = distance_map(self.grid, parked, goals[w, 0], self._graph, half[w])
+                    except ValueError:  # the parked agents cover the area: plan through them
+                        dmap = None
+                if dmap is None:
+                    dmap = distance_map(self.grid, blocked, goals[w, 0], self._graph, half[w])
+                self.maps[w] = dmap[None]
+                continue
             # Agents sharing a goal (a crowd on one point, a target area's centre) share one map.
             unique, inverse = np.unique(goals[w], axis=0, return_inverse=True)
             maps = np.stack([distance_map(self.grid, blocked, g, self._graph) for g in unique])

@@ -47,6 +47,8 @@ class ImitationSection:
     epochs: int = 4
     batch_size: int = 4096
     learning_rate: float = 1e-3
+    #: The learning rate falls linearly over the iterations to this fraction of ``learning_rate`` (1: constant).
+    final_lr_fraction: float = 1.0
     #: The teacher's share of the actions in iteration i is ``beta_decay ** i`` (all of them in the first).
     beta_decay: float = 0.5
     #: The aggregated dataset keeps the newest ``max_samples`` labels.
@@ -63,6 +65,8 @@ class ImitationSection:
             require_int(f"imitation.{name}", getattr(self, name))
         require_int("imitation.value_rounds", self.value_rounds, minimum=0)
         require_positive("imitation.learning_rate", self.learning_rate)
+        if not 0 < self.final_lr_fraction <= 1:
+            raise ValueError(f"imitation.final_lr_fraction must be in (0, 1], got {self.final_lr_fraction!r}")
         require_positive("imitation.margin", self.margin, allow_zero=True)
         if not 0 <= self.beta_decay <= 1:
             raise ValueError(f"imitation.beta_decay must be in [0, 1], got {self.beta_decay!r}")
@@ -84,7 +88,7 @@ class Teacher:
         env.reset_hooks.append(self.hook)
 
     def _update(self, worlds: NDArray[np.intp]) -> None:
-        self.follower.maps.update(worlds, self.env.sim.obstacles, self.env.sim.goal)
+        self.follower.update_maps(self.env.sim, worlds)
 
     def labels(self) -> NDArray[np.float32]:
         """The teacher's residual of every slot ``(B N, dim)`` as the policy's action: in the goal frame with the
@@ -147,6 +151,11 @@ def imitate(model: Any, venv: Any, cfg: ImitationSection, seed: int) -> list[dic
                         episodes += 1
                         successes += info["is_success"]
             t1 = time.perf_counter()
+            # A constant step leaves the last fit as noisy as the first; the decay lets the labels of all
+            # iterations settle into one policy.
+            fraction = 1.0 - (1.0 - cfg.final_lr_fraction) * it / max(cfg.iterations - 1, 1)
+            for group in optim.param_groups:
+                group["lr"] = cfg.learning_rate * fraction
             loss = _regress(policy, optim, data_x[:filled], data_y[:filled], cfg, rng)
             rows.append(
                 {
@@ -156,6 +165,7 @@ def imitate(model: Any, venv: Any, cfg: ImitationSection, seed: int) -> list[dic
                     "episodes": episodes,
                     "success": successes / max(episodes, 1),
                     "loss": loss,
+                    "learning_rate": cfg.learning_rate * fraction,
                     "collect_s": t1 - t0,
                     "fit_s": time.perf_counter() - t1,
                 }

@@ -8,13 +8,20 @@ so one policy trains on all of them: ``MixtureVecEnv`` concatenates their slots.
 
 | field | randomised gains (uniform) |
 | --- | --- |
-| ``tapf`` | ``k_att`` in [0.3, 1.0], ``k_rep`` in [0.5, 2.0], ``d0`` in [0.7, 1.5], ``att_cap`` 2 m/s |
+| ``tapf`` | ``k_att`` in [0.3, 1.0], ``k_rep`` in [0.5, 2.0], ``d0`` in [0.7, 1.5], ``att_cap`` in ``gains.att_cap`` |
 | ``hpf`` | ``k_att`` in [6, 15], ``k_rep`` in [0.5, 2.0], ``gamma`` in [1, 2], obstacles as boundary points |
-| every field | ``u_max`` in [1.0, 1.5] m/s |
+| every field | ``u_max`` in ``gains.u_max`` |
+
+``GainRanges`` (the config's ``env.gains``) holds the two ranges a config may widen: ``u_max`` (default
+[1.0, 1.5] m/s) and the attraction's cap ``att_cap`` (default 2 m/s, above every ``u_max``: a residual cannot
+climb out of a trap against it, so a start inside a trap is then a lost cause; a cap under ``u_max`` makes
+those starts escapable). A range of one value draws no random number, so the defaults reproduce the draws
+of configs written before the ranges existed.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from dataclasses import field as dc_field
@@ -30,7 +37,30 @@ from training.observation import ObserverConfig
 from training.vec_env import SharedSlotsVecEnv, SwarmVecEnv
 
 MIX_FIELDS = ("tapf", "hpf")
-U_MAX_RANGE = (1.0, 1.5)
+
+
+@dataclass(frozen=True)
+class GainRanges:
+    """The (low, high) ranges of ``u_max`` and of tapf's ``att_cap`` (m/s) every simulator of the mixture draws."""
+
+    u_max: tuple[float, float] = (1.0, 1.5)
+    att_cap: tuple[float, float] = (2.0, 2.0)
+
+    def __post_init__(self) -> None:
+        for name in ("u_max", "att_cap"):
+            value = getattr(self, name)
+            try:
+                lo, hi = (float(v) for v in value)
+            except (TypeError, ValueError):
+                raise ValueError(f"gains.{name} must be [low, high], got {value!r}") from None
+            if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo <= hi):
+                raise ValueError(f"gains.{name} must be [low, high] with 0 < low <= high, got {value!r}")
+            object.__setattr__(self, name, (lo, hi))
+
+    @staticmethod
+    def draw(lo_hi: tuple[float, float], rng: np.random.Generator) -> float:
+        lo, hi = lo_hi
+        return lo if lo == hi else float(rng.uniform(lo, hi))
 
 
 @dataclass(frozen=True)
@@ -55,15 +85,16 @@ class Component:
         object.__setattr__(self, "overrides", dict(self.overrides))
 
 
-def field_gains(field: str, rng: np.random.Generator) -> dict[str, Any]:
+def field_gains(field: str, rng: np.random.Generator, ranges: GainRanges | None = None) -> dict[str, Any]:
     """Scenario overrides of one gain draw of ``field`` (module doc's ranges), ``u_max`` included."""
-    u = float(rng.uniform(*U_MAX_RANGE))
+    ranges = ranges or GainRanges()
+    u = GainRanges.draw(ranges.u_max, rng)
     if field == "tapf":
         params = {
             "k_att": rng.uniform(0.3, 1.0),
             "k_rep": rng.uniform(0.5, 2.0),
             "d0": rng.uniform(0.7, 1.5),
-            "att_cap": 2.0,
+            "att_cap": GainRanges.draw(ranges.att_cap, rng),
         }
     else:
         params = {
@@ -90,20 +121,26 @@ class MixtureVecEnv(SharedSlotsVecEnv):
     """The slots of several ``SwarmVecEnv`` (one per component split) side by side, one observation layout."""
 
     def __init__(
-        self, components: Sequence[Component], observer: ObserverConfig, mix_seed: int = 0, grid_cell: float = 0.25
+        self,
+        components: Sequence[Component],
+        observer: ObserverConfig,
+        mix_seed: int = 0,
+        grid_cell: float = 0.25,
+        gains: GainRanges | None = None,
     ) -> None:
         if not components:
             raise ValueError("mixture needs at least one component, got none")
         require_int("mix_seed", mix_seed, minimum=0)
         rng = np.random.default_rng(mix_seed)
-        bound = U_MAX_RANGE[1]
+        gains = gains or GainRanges()
+        bound = gains.u_max[1]
         self.envs: list[SwarmVecEnv] = []
         self.labels: list[str] = []
         for comp in components:
             sizes = np.full(comp.splits, comp.n_worlds // comp.splits)
             sizes[: comp.n_worlds % comp.splits] += 1
             for size in sizes:
-                over = {**field_gains(comp.field, rng), **comp.overrides}
+                over = {**field_gains(comp.field, rng, gains), **comp.overrides}
                 scenario, sampler = make_family(comp.family, comp.family_params, **over)
                 self.envs.append(
                     SwarmVecEnv(

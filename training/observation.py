@@ -6,7 +6,7 @@ it (obstacles within ``ray_range``, agents within the sensing radius, its own od
 
 | block | size | content |
 | --- | --- | --- |
-| goal | 2 | ``log(1 + d)`` (d: distance to the goal, m), ``u_max / speed_cap`` |
+| goal | 2 | ``log(1 + d)`` (d: distance to the goal, m), ``min(u_max / speed_cap, 1)`` |
 | field | 3 | field force along / across the goal direction over ``speed_cap`` (clipped to +-1), ``log(1 + |F|)`` |
 | velocity | 2 | velocity along / across the goal direction over ``speed_cap`` |
 | rays | ``n_rays`` | free range along rays at angles ``2 pi k / n_rays`` from the goal direction, over ``ray_range`` |
@@ -168,7 +168,9 @@ class ResidualObserver:
         force = _in_frame(sim.force, e, e_perp)
         parts = [
             np.log1p(d)[..., None],
-            np.full((B, N, 1), c.u_max / cap),
+            # Saturates at 1: past the cap, a larger box adds no authority the cap lets through, and a scenario
+            # with a slow cap (single_robot: 5) would otherwise show the policy an input it never met.
+            np.full((B, N, 1), min(c.u_max / cap, 1.0)),
             np.clip(force / cap, -1.0, 1.0),
             np.log1p(np.sqrt(np.sum(sim.force * sim.force, axis=-1)))[..., None],
             _in_frame(sim.vel, e, e_perp) / cap,

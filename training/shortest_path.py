@@ -2,15 +2,20 @@
 
 At every step each agent takes the descent direction ``s`` of its geodesic distance map
 (``training.geodesic``: Dijkstra on an occupancy grid of the world's obstacles inflated by the agent's
-radius plus ``margin``, by central differences of the interpolated map; the straight line within
-``direct`` m of the goal) and wants the speed ``v = min(speed_cap, 0.8 d / dt)`` along it. As a residual on
-the field's own force F (the inter-agent repulsion is left to act): ``u = clip(max(v - F.s, 0) s - F_perp,
--u_max, u_max)``, which makes up the speed along ``s`` the field does not give and cancels the field across
-``s``, never braking a field that already pushes along the path; where that clipped drift would not advance
-along ``s``, the residual is the box's largest push along ``s`` instead. It reads
-the world's state (obstacles, goals), which no local policy can, so it stands for what a residual of the
-same ``u_max`` can reach (a reference, not a proof of optimality); it is no local controller.
+radius plus ``margin``, by central differences of the interpolated map; the straight line within ``direct``
+m of the goal or where the segment to it keeps that clearance) and wants the speed
+``v = min(speed_cap, 0.8 d / dt)`` along it. As a residual on the field's own force F (the inter-agent
+repulsion is left to act): ``u = clip(max(v - F.s, 0) s - F_perp, -u_max, u_max)``, which makes up the
+speed along ``s`` the field does not give and cancels the field across ``s`` (unless the field already
+heads within about 30 degrees of ``s``: ``agree``), never braking a field that already pushes along the
+path; where that clipped drift would not advance along ``s``, the residual is the box's largest push along
+``s`` instead. It reads the world's state (obstacles, goals), which no local policy can, so it stands for
+what a residual of the same ``u_max`` can reach (a reference, not a proof of optimality); it is no local
+controller.
 
+A target area is a goal as a whole (the map measures the distance to the area, which an agent reaches on
+entering it), and agents parked in it with ``arrived_repel`` are obstacles of the map from the step they
+arrive.
 Static goals only (point goals or a target area's centre): a moving target or an area's edges raise
 ``ValueError``, and the suite reports the policy as refused there.
 """
@@ -22,6 +27,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from swarm_env.geometry import closest_point
 from swarm_env.validation import require_positive
 from training.geodesic import GeodesicMaps
 
@@ -31,6 +37,9 @@ Array = NDArray[np.float64]
 #: Cap on the memory of the distance maps (B N grid cells, float64): the grid coarsens past it.
 MAP_BYTES = 400e6
 _TIE_BREAK = np.array([0.6, 0.8, 0.0])
+#: Sphere-tracing iterations of the line-of-sight test; a segment that grazes a wall needs more and is then
+#: taken as hidden (the map's direction is used), which errs on the safe side.
+_SIGHT_STEPS = 16
 
 
 class ShortestPathFollower:
@@ -41,12 +50,19 @@ class ShortestPathFollower:
         cell_3d: the smallest cell in 3-D, where a 0.2 m grid of a 10 m cube is 125 000 cells per map (0.25 m: 64 000).
         margin: clearance added to the agent radius when blocking cells, m.
         direct: distance to the goal within which the straight line is taken, m.
+        agree: the cosine between the field and the path above which the field's sideways part is kept
+            (1: always cancelled, the earlier rule).
     """
 
     name = "shortest"
 
-    def __init__(self, cell: float = 0.2, margin: float = 0.4, direct: float = 0.6, cell_3d: float = 0.25) -> None:
+    def __init__(
+        self, cell: float = 0.2, margin: float = 0.4, direct: float = 0.6, cell_3d: float = 0.25, agree: float = 0.85
+    ) -> None:
         require_positive("shortest-path cell", cell)
+        if not -1.0 <= agree <= 1.0:
+            raise ValueError(f"shortest-path agree must be a cosine in [-1, 1], got {agree!r}")
+        self.agree = float(agree)
         require_positive("shortest-path cell_3d", cell_3d)
         require_positive("shortest-path margin", margin, allow_zero=True)
         require_positive("shortest-path direct", direct)
@@ -69,13 +85,31 @@ class ShortestPathFollower:
         while sim.B * sim.N * volume / cell**sim.dim * 8 > MAP_BYTES:
             cell *= 1.25
         self.maps = GeodesicMaps(low, high, cell, cfg.agent_radius + self.margin, sim.B, sim.N)
-        self.maps.update(np.arange(sim.B), sim.obstacles, sim.goal)
         self.h = 0.5 * cell
         self._sim = sim
+        self._parked = np.zeros((sim.B, sim.N), bool)
+        self.update_maps(sim, np.arange(sim.B))
+
+    def update_maps(self, sim: Any, worlds: NDArray[np.intp]) -> None:
+        """Recompute the maps of ``worlds`` of ``sim`` (after they reset): to each agent's goal, or to the
+        target area as a whole, which an agent reaches on entering it."""
+        cfg = sim.config
+        worlds = np.asarray(worlds, np.intp)
+        if cfg.target_area is None:
+            self.maps.update(worlds, sim.obstacles, sim.goal)
+            return
+        # Agents parked in the area stand as obstacles to the others (arrived_repel): plan round them.
+        self._parked[worlds] = sim.arrived[worlds] & cfg.arrived_repel
+        discs = [sim.pos[w][self._parked[w]] for w in worlds]
+        self.maps.update(worlds, sim.obstacles, sim.goal, sim.area_half, discs, cfg.agent_radius)
 
     def act_sim(self, sim: Any) -> Array:
         """Residuals ``(B, N, dim)`` for every agent of ``sim``."""
         cfg, pos, goal = sim.config, sim.pos, sim.goal
+        if cfg.target_area is not None and cfg.arrived_repel:
+            fresh = np.flatnonzero(np.any(sim.arrived & ~self._parked, axis=1))
+            if fresh.size:
+                self.update_maps(sim, fresh)
         grad = np.zeros_like(pos)
         to_goal = goal - pos
         dist = np.linalg.norm(to_goal, axis=-1)
@@ -93,7 +127,7 @@ class ShortestPathFollower:
             step[k] = self.h
             grad[..., k] = (self.maps.distance(at + step) - self.maps.distance(at - step)) / (2 * self.h)
         descent = -grad
-        straight = (dist < self.direct) | (np.linalg.norm(descent, axis=-1) < 1e-9)
+        straight = (dist < self.direct) | (np.linalg.norm(descent, axis=-1) < 1e-9) | self._in_sight(sim, dist)
         s = np.where(straight[..., None], to_goal, descent)
         s = s / np.maximum(np.linalg.norm(s, axis=-1, keepdims=True), 1e-12)
         speed = np.minimum(cfg.speed_cap, 0.8 * dist / cfg.dt)
@@ -107,10 +141,35 @@ class ShortestPathFollower:
         across = own - along[..., None] * s
         # Make up the speed along s that the field does not give, and cancel the field across s; never brake a
         # field that already pushes along the path.
-        u = np.clip(np.maximum(speed - along, 0.0)[..., None] * s - across, -cfg.u_max, cfg.u_max)
+        # Where the field already heads along the path (cosine above ``agree``), its sideways part is left alone
+        # (phased in over 0.1 of cosine): cancelling it there only bends paths the field would finish by itself.
+        cos = along / np.maximum(np.linalg.norm(own, axis=-1), 1e-9)
+        cancel = 1.0 - np.clip((cos - self.agree) / 0.1, 0.0, 1.0)[..., None]
+        u = np.clip(np.maximum(speed - along, 0.0)[..., None] * s - cancel * across, -cfg.u_max, cfg.u_max)
         push = cfg.u_max * s / np.maximum(np.max(np.abs(s), axis=-1, keepdims=True), 1e-12)
         stuck = np.sum((force + u) * s, axis=-1) < 0.25 * np.linalg.norm(v, axis=-1)
         return np.where(stuck[..., None], push, u)
+
+    def _in_sight(self, sim: Any, dist: Array) -> NDArray[np.bool_]:
+        """Agents ``(B, N)`` whose straight segment to the goal keeps the map's clearance from every obstacle (by
+        sphere tracing): there the straight line is the shortest path, and the grid map's descent, quantised
+        to its eight (26) neighbour directions, would bend it by up to 22 degrees."""
+        seen = np.ones(dist.shape, bool)
+        if sim.obstacles.count:
+            clearance = sim.config.agent_radius + self.margin
+            pos = sim.pos
+            ray = (sim.goal - pos) / np.maximum(dist, 1e-9)[..., None]
+            t = np.zeros(dist.shape)
+            for _ in range(_SIGHT_STEPS):
+                sd = closest_point(pos + np.minimum(t, dist)[..., None] * ray, sim.obstacles)[1].min(axis=-1)
+                sd = sd - clearance
+                t = np.where(sd > 0, t + sd, t)
+                if np.all((t >= dist) | (sd <= 0)):
+                    break
+            seen = t >= dist
+        if sim.config.target_area is not None:  # parked agents are no obstacles of the sim: trust the map there
+            seen &= ~self._parked.any(axis=1)[:, None]
+        return seen
 
     # The env face (``baselines.policies.Policy``): an oracle, so it reads the env's simulator.
     def reset(self, env: Any, seed: int | None) -> None:

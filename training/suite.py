@@ -315,6 +315,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--render", metavar="DIR", help="write DIR/suite.md again from DIR/suite.json, and exit")
     p.add_argument("--threads", type=int, default=1, help="torch threads for learned policies (default 1)")
     p.add_argument("--no-progress", action="store_true", help="no line per row on stderr")
+    p.add_argument(
+        "--spread",
+        default="",
+        metavar="LABEL,LABEL,...",
+        help="the learned policies the joint table spans, e.g. the training seeds of one config (default: all)",
+    )
     return p
 
 
@@ -358,6 +364,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.threads < 1:
             raise ValueError(f"--threads must be a positive integer, got {args.threads}")
         specs = _parse_policies(args.policy)
+        spread = [label for label in args.spread.split(",") if label]
+        unknown = [label for label in spread if label not in specs]
+        if unknown:
+            raise ValueError(f"--spread names {unknown}, which are not --policy labels {sorted(specs)}")
         if specs:
             import torch
 
@@ -368,6 +378,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         say = None if args.no_progress else (lambda s: print(s, file=sys.stderr, flush=True))
         res = run_suite(policies, select_rows(args.rows), episodes, baselines, progress=say)
         res["policies"] = dict(specs)
+        res["spread"] = spread
         meta = {
             "command": "python -m training.suite " + " ".join(argv if argv is not None else sys.argv[1:]),
             "created": datetime.now(UTC).isoformat(timespec="seconds"),

@@ -82,24 +82,9 @@ def render_markdown(res: dict[str, Any], meta: dict[str, Any]) -> str:
                 f"| `{row['row']}` | {_cell(r)} | {_num(r['arrived'])} | {_num(r['path_ratio'])} ({r['paired']}) | "
                 f"{_num(r['contacts'])} ({zc}) | {v['verdict']} | {failed} |"
             )
-    if len(pols) > 1:
-        lines += [
-            "",
-            "## Learned policies together: success %, mean and range over " + ", ".join(pols),
-            "",
-            "| row | mean | min | max | all PASS |",
-            "| --- | --- | --- | --- | --- |",
-        ]
-        for row in res["rows"]:
-            vals = [row["results"][p]["success"] for p in pols if "refused" not in row["results"][p]]
-            allp = all(row["verdicts"][p]["verdict"] in ("PASS", "-") for p in pols)
-            if vals:
-                lines.append(
-                    f"| `{row['row']}` | {100 * np.mean(vals):.1f} | {100 * min(vals):.1f} | "
-                    f"{100 * max(vals):.1f} | {'yes' if allp else 'no'} |"
-                )
-            else:
-                lines.append(f"| `{row['row']}` | refused | - | - | no |")
+    spread = [p for p in res.get("spread") or pols if p in pols]
+    if len(spread) > 1:
+        lines += ["", *spread_table(res, spread)]
     lines += [
         "",
         "Bars (`training.suite.BARS`): trap rows: success >= 90 %, >= zero + 50 points, >= wallfollow; "
@@ -109,6 +94,34 @@ def render_markdown(res: dict[str, Any], meta: dict[str, Any]) -> str:
         "",
     ]
     return "\n".join(lines)
+
+
+def spread_table(res: dict[str, Any], pols: list[str]) -> list[str]:
+    """The learned policies side by side (e.g. training seeds of one config): each one's success % (agents
+    arrived on ``crowd64`` rows, their bar), ``F`` where its bar fails, mean (min-max) and how many meet it."""
+    lines = [
+        "## Learned policies together: success %, mean and range over " + ", ".join(pols),
+        "",
+        "`F`: that policy fails the row's bars; `crowd64` rows show the fraction of agents that arrive.",
+        "",
+        "| row | " + " | ".join(pols) + " | mean (min-max) | bars met by |",
+        "| --- | " + " | ".join("---" for _ in pols) + " | --- | --- |",
+    ]
+    for row in res["rows"]:
+        key = "arrived" if row["kind"] == "crowd64" else "success"
+        cells, vals = [], []
+        for p in pols:
+            r, v = row["results"].get(p), row["verdicts"][p]["verdict"]
+            if r is None or "refused" in r:
+                cells.append("refused")
+                continue
+            vals.append(100 * r[key])
+            cells.append(f"{vals[-1]:.1f}" + (" F" if v == "FAIL" else ""))
+        verdicts = [row["verdicts"][p]["verdict"] for p in pols]
+        met = "-" if all(v == "-" for v in verdicts) else f"{verdicts.count('PASS')} of {len(pols)}"
+        spread = f"{np.mean(vals):.1f} ({min(vals):.1f}-{max(vals):.1f})" if vals else "-"
+        lines.append(f"| `{row['row']}` | " + " | ".join(cells) + f" | {spread} | {met} |")
+    return lines
 
 
 def verdict_counts(res: dict[str, Any], policy: str) -> str:

@@ -192,12 +192,14 @@ def test_shipped_imitation_models_free_held_out_traps_and_keep_easy_cases():
 
     torch.set_num_threads(1)
     policies = {"mix_dagger": str(MODELS / "mix_dagger"), "cup3d": str(MODELS / "cup3d_dagger")}
-    rows = suite.select_rows(["trap_v", "trap_l", "clutter", "scenario:apf_vs_nf_c", "trap3d_u",
-                              "scenario:sphere3d_single"])  # fmt: skip
+    rows = suite.select_rows(["trap_v", "trap_l", "inside_u", "clutter", "scenario:apf_vs_nf_c",
+                              "scenario:single_robot", "trap3d_u", "scenario:sphere3d_single"])  # fmt: skip
     res = {r["row"]: r["results"] for r in suite.run_suite(policies, rows, 16, baselines=("zero",))["rows"]}
-    for row in ("trap_v", "trap_l"):
-        assert res[row]["zero"]["success"] == 0.0 and res[row]["mix_dagger"]["success"] >= 0.45, res[row]
-    for row in ("clutter", "scenario:apf_vs_nf_c"):
+    for row in ("trap_v", "trap_l", "inside_u"):
+        assert res[row]["zero"]["success"] == 0.0 and res[row]["mix_dagger"]["success"] >= 0.6, res[row]
+    # single_robot's 0.2 m/s cap (u_max / speed_cap = 5) is far outside training: the saturated input keeps
+    # the policy on what it knows (the first shipped student stalled there in every episode).
+    for row in ("clutter", "scenario:apf_vs_nf_c", "scenario:single_robot"):
         assert res[row]["mix_dagger"]["success"] >= res[row]["zero"]["success"] == 1.0, res[row]
     assert res["trap3d_u"]["zero"]["success"] == 0.0 and res["trap3d_u"]["cup3d"]["success"] >= 0.45
     assert res["scenario:sphere3d_single"]["cup3d"]["success"] == 1.0

@@ -210,6 +210,22 @@ def signed_distance(q: Array, obstacles: Obstacles) -> Array:
     return closest_point(q, obstacles)[1]
 
 
+def free_distance(
+    origin: Array, direction: Array, limit: Array | float, obstacles: Obstacles, clearance: float, steps: int
+) -> Array:
+    """Free distance ``(*W, P)`` (m, at most ``limit``) from ``origin`` along the unit ``direction`` (both
+    ``(*W, P, dim)``) before coming within ``clearance`` of an obstacle: ``steps`` of sphere tracing on the
+    signed distance, each a safe step; 0 where the origin is already that close."""
+    t = np.zeros(origin.shape[:-1])
+    for _ in range(steps):
+        gap = closest_point(origin + t[..., None] * direction, obstacles)[1].min(axis=-1) - clearance
+        moved = np.minimum(t + np.maximum(gap, 0.0), limit)
+        if np.array_equal(moved, t):  # every trace has stopped: at a wall or at its limit
+            break
+        t = moved
+    return t
+
+
 def outward_normal(q: Array, closest: Array, sd: Array) -> Array:
     """Unit outward normal ``(*W, P, M, dim)`` at the closest points, the gradient of the signed distance."""
     diff = [q[..., :, None, k] - closest[..., k] for k in range(q.shape[-1])]

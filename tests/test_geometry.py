@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from swarm_env.config import ObstacleSpec, obstacles_from_specs
-from swarm_env.geometry import Obstacles, closest_point, outward_normal, signed_distance
+from swarm_env.geometry import Obstacles, closest_point, free_distance, outward_normal, signed_distance
 
 SPECS_2D = (
     ObstacleSpec("circle", center=(0.0, 0.0), radius=1.0),
@@ -127,3 +127,14 @@ def test_empty_obstacles():
     obs = Obstacles.empty(2)
     cp, sd = closest_point(np.zeros((3, 2)), obs)
     assert cp.shape == (3, 0, 2) and sd.shape == (3, 0)
+
+
+def test_free_distance_stops_at_the_clearance_or_the_limit():
+    # A wall x in [4, 5]: from the origin along +x the free distance with 0.5 m clearance is 3.5 m; along -x
+    # the limit; from inside the clearance, 0; per-point limits are honoured.
+    wall = obstacles_from_specs([ObstacleSpec("box", center=(4.5, 0.0), half_extents=(0.5, 5.0))], 2)
+    origin = np.array([[0.0, 0.0], [0.0, 0.0], [3.8, 0.0], [0.0, 0.0]])
+    direction = np.array([[1.0, 0.0], [-1.0, 0.0], [1.0, 0.0], [1.0, 0.0]])
+    limit = np.array([10.0, 6.0, 10.0, 2.0])
+    t = free_distance(origin, direction, limit, wall, clearance=0.5, steps=8)
+    np.testing.assert_allclose(t, [3.5, 6.0, 0.0, 2.0], atol=1e-9)

@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from swarm_env.geometry import closest_point
+from swarm_env.geometry import free_distance
 from swarm_env.neighbors import k_nearest
 from swarm_env.sim import SwarmSim
 from swarm_env.validation import require_int, require_positive
@@ -121,14 +121,11 @@ def range_scan(sim: SwarmSim, e: Array, n_rays: int, ray_range: float) -> Array:
     c, s = np.cos(angles), np.sin(angles)
     # Ray directions (B, N, R, 2): e rotated by each angle.
     dirs = np.stack([c * e[..., :1] - s * e[..., 1:], s * e[..., :1] + c * e[..., 1:]], axis=-1)
-    origin = sim.pos[:, :, None, :]
-    radius = sim.config.agent_radius
-    t = np.zeros((B, N, n_rays))
-    for _ in range(_TRACE_STEPS):
-        q = (origin + t[..., None] * dirs).reshape(B, N * n_rays, 2)
-        sd = closest_point(q, sim.obstacles)[1].min(axis=-1).reshape(B, N, n_rays) - radius
-        t = np.minimum(t + np.maximum(sd, 0.0), ray_range)
-    return t
+    origin = np.broadcast_to(sim.pos[:, :, None, :], dirs.shape).reshape(B, N * n_rays, 2)
+    t = free_distance(
+        origin, dirs.reshape(B, N * n_rays, 2), ray_range, sim.obstacles, sim.config.agent_radius, _TRACE_STEPS
+    )
+    return t.reshape(B, N, n_rays)
 
 
 class ResidualObserver:

@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from swarm_env.geometry import closest_point
+from swarm_env.geometry import free_distance
 from swarm_env.validation import require_positive
 from training.geodesic import GeodesicMaps
 
@@ -156,17 +156,9 @@ class ShortestPathFollower:
         to its eight (26) neighbour directions, would bend it by up to 22 degrees."""
         seen = np.ones(dist.shape, bool)
         if sim.obstacles.count:
+            ray = (sim.goal - sim.pos) / np.maximum(dist, 1e-9)[..., None]
             clearance = sim.config.agent_radius + self.margin
-            pos = sim.pos
-            ray = (sim.goal - pos) / np.maximum(dist, 1e-9)[..., None]
-            t = np.zeros(dist.shape)
-            for _ in range(_SIGHT_STEPS):
-                sd = closest_point(pos + np.minimum(t, dist)[..., None] * ray, sim.obstacles)[1].min(axis=-1)
-                sd = sd - clearance
-                t = np.where(sd > 0, t + sd, t)
-                if np.all((t >= dist) | (sd <= 0)):
-                    break
-            seen = t >= dist
+            seen = free_distance(sim.pos, ray, dist, sim.obstacles, clearance, _SIGHT_STEPS) >= dist
         if sim.config.target_area is not None:  # parked agents are no obstacles of the sim: trust the map there
             seen &= ~self._parked.any(axis=1)[:, None]
         return seen

@@ -85,6 +85,27 @@ def test_range_scan_measures_the_free_distance_to_a_wall():
     assert r[1] == pytest.approx(4.4 * math.sqrt(2), abs=0.05)  # 45 degrees, the same face
 
 
+def test_range_scan_sees_parked_agents_only_when_asked():
+    # Agent 1 sits on its goal 3 m ahead of agent 0 and parks; agent 2 moves 2 m to its left.
+    cfg = ScenarioConfig(
+        starts=((2.0, 5.0), (5.0, 5.0), (2.0, 7.0)), goals=((15.0, 5.0), (5.0, 5.0), (2.0, 15.0)),
+        obstacles=(), sigma=0.0, agent_radius=0.1, arrived_repel=True,
+    )  # fmt: skip
+    sim = SwarmSim(cfg, 1)
+    sim.reset([0])
+    sim.set_positions(np.asarray(cfg.starts)[None])
+    sim.arrived[0, 1] = True
+    _, e, _ = goal_frame(sim.pos, sim.goal)
+    plain, seen = range_scan(sim, e, 4, 10.0)[0, 0], range_scan(sim, e, 4, 10.0, parked=True)[0, 0]
+    np.testing.assert_array_equal(plain, 10.0)
+    # Ahead: the parked agent's centre less two radii (contact); to the left the moving agent is no obstacle.
+    assert seen[0] == pytest.approx(3.0 - 0.2, abs=1e-9) and seen[1] == seen[2] == seen[3] == 10.0
+    sim.arrived[0, 1] = False
+    np.testing.assert_array_equal(range_scan(sim, e, 4, 10.0, parked=True)[0, 0], 10.0)
+    with pytest.raises(ValueError, match="observer.parked"):
+        ObserverConfig(parked=1)
+
+
 def test_observation_is_invariant_to_turning_the_world():
     cfg = ObserverConfig(k_neighbors=0)
     theta = 0.7

@@ -268,6 +268,32 @@ def test_shortest_path_plans_to_a_target_area_round_parked_agents():
     assert teacher._parked.sum() == sim.arrived.sum()  # every arrival became an obstacle of the maps
 
 
+def test_shortest_path_plans_round_an_agent_parked_at_its_goal():
+    # Agent 1 parks on its goal, exactly on agent 0's straight line (no noise): pushed along that line, the
+    # first version's teacher (replan_every=0) holds agent 0 0.5 m behind it, where the parked agent's
+    # repulsion balances the push; planned round the parked agent, agent 0 passes it and arrives.
+    from swarm_env.config import ScenarioConfig
+    from training.families import TRAP_BASE
+
+    cfg = ScenarioConfig().replace(**TRAP_BASE)
+    cfg = cfg.replace(starts=((5.0, 10.0), (8.5, 10.0)), goals=((12.0, 10.0), (8.5, 10.0)), obstacles=(), sigma=0.0)
+    outcome = {}
+    for replan in (0, 10):
+        sim = SwarmSim(cfg)
+        sim.reset(seeds=[0])
+        teacher = ShortestPathFollower(replan_every=replan)
+        teacher.reset_sim(sim)
+        gaps = []
+        for _ in range(cfg.horizon):
+            sim.step(teacher.act_sim(sim))
+            gaps.append(np.linalg.norm(sim.pos[0, 0] - sim.pos[0, 1]))
+        outcome[replan] = bool(sim.arrived[0, 0]), min(gaps)
+    assert outcome[0] == (False, pytest.approx(0.5, abs=0.05))
+    assert outcome[10][0] and outcome[10][1] > 2 * cfg.agent_radius
+    with pytest.raises(ValueError, match="replan_every"):
+        ShortestPathFollower(replan_every=-1)
+
+
 def test_shortest_path_leaves_a_field_that_heads_along_the_path_alone():
     cfg = get_scenario("single_robot").replace(obstacles=())
     sim = SwarmSim(cfg)

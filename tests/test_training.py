@@ -90,6 +90,25 @@ def test_geodesic_map_to_a_target_area_and_round_parked_discs():
     assert maps.distance(np.array([[[2.0, 5.0], [2.0, 5.0]]]))[0, 0] == pytest.approx(before, abs=1e-9)
 
 
+def test_point_goal_maps_round_parked_discs_rebuild_only_the_agents_asked():
+    # Two agents with goals at (8, 5) and (2, 5); a disc parked at (5, 5) on the line between them, inflated
+    # by its own clearance. Agent 0's map is rebuilt round it; agent 1's, left out of the rebuild, is not.
+    maps = geodesic.GeodesicMaps(np.zeros(2), np.full(2, 10.0), 0.2, 0.5, 1, 2)
+    goals = np.array([[[8.0, 5.0], [2.0, 5.0]]])
+    empty = Obstacles.empty(2, (1,))
+    maps.update(np.array([0]), empty, goals)
+    at = np.array([[[2.0, 5.0], [8.0, 5.0]]])
+    before = maps.distance(at)[0]
+    np.testing.assert_allclose(before, 6.0, atol=0.15)
+    disc = [np.array([[5.0, 5.0]])]
+    maps.update(np.array([0]), empty, goals, None, disc, 0.1, [np.array([True, False])], 0.3)
+    after = maps.distance(at)[0]
+    assert after[0] > before[0] + 0.1 and after[1] == before[1]
+    # A goal inside a disc's clearance is planned without the discs rather than left unreachable.
+    maps.update(np.array([0]), empty, goals, None, [np.array([[8.1, 5.0]])], 0.1, None, 0.3)
+    assert maps.distance(at)[0, 0] == pytest.approx(before[0], abs=1e-9)
+
+
 def test_interpolation_is_exact_on_a_linear_map():
     grid = geodesic.Grid.over(np.zeros(2), np.array([4.0, 3.0]), 0.5)
     c = grid.centres().reshape(*grid.shape, 2)

@@ -217,31 +217,45 @@ class GeodesicMaps:
         half: Array | None = None,
         discs: Sequence[Array] | None = None,
         disc_radius: float = 0.0,
+        agents: Sequence[NDArray[np.bool_]] | None = None,
+        disc_inflate: float | None = None,
     ) -> None:
         """Recompute the maps of ``worlds`` from batched ``obstacles`` and goals ``(B, N, dim)``.
 
         With ``half`` ``(B, dim)``, each world's goals are the centre of a target area of those half extents, and
-        its one map measures the distance to the area; ``discs`` (one ``(K, dim)`` array per world of ``worlds``)
-        adds round obstacles of radius ``disc_radius`` (parked agents), dropped if they cover the whole area."""
+        its one map measures the distance to the area. ``discs`` (one ``(K, dim)`` array per world of ``worlds``)
+        adds round obstacles of radius ``disc_radius`` (parked agents), inflated by ``disc_inflate`` (default:
+        as the obstacles); a map whose goal they cut off (an area they cover, a goal within their clearance) is
+        planned without them. With point goals, ``agents`` (an ``(N,)`` mask per world of ``worlds``) limits the
+        rebuild to those agents' maps."""
         for j, w in enumerate(np.asarray(worlds, dtype=np.intp)):
             blocked = blocked_cells(self.grid, world_layout(obstacles, int(w)), self.inflate, self._graph.centres)
+            parked = None
+            if discs is not None and len(discs[j]):
+                gap = np.min(np.linalg.norm(self._graph.centres[:, None, :] - discs[j][None], axis=-1), axis=-1)
+                grow = self.inflate if disc_inflate is None else disc_inflate
+                parked = blocked | (gap < disc_radius + grow + 0.5 * self.grid.cell).reshape(blocked.shape)
             if half is not None:
-                dmap = None
-                if discs is not None and len(discs[j]):
-                    gap = np.min(np.linalg.norm(self._graph.centres[:, None, :] - discs[j][None], axis=-1), axis=-1)
-                    parked = blocked | (gap < disc_radius + self.inflate + 0.5 * self.grid.cell).reshape(blocked.shape)
-                    try:
-                        dmap = distance_map(self.grid, parked, goals[w, 0], self._graph, half[w])
-                    except ValueError:  # the parked agents cover the area: plan through them
-                        dmap = None
-                if dmap is None:
-                    dmap = distance_map(self.grid, blocked, goals[w, 0], self._graph, half[w])
-                self.maps[w] = dmap[None]
+                self.maps[w] = self._map(blocked, parked, goals[w, 0], half[w])[None]
                 continue
             # Agents sharing a goal (a crowd on one point, a target area's centre) share one map.
-            unique, inverse = np.unique(goals[w], axis=0, return_inverse=True)
-            maps = np.stack([distance_map(self.grid, blocked, g, self._graph) for g in unique])
-            self.maps[w] = maps[np.asarray(inverse).reshape(-1)]
+            rebuild = np.ones(goals.shape[1], bool) if agents is None else np.asarray(agents[j], bool)
+            if not rebuild.any():
+                continue
+            unique, inverse = np.unique(goals[w][rebuild], axis=0, return_inverse=True)
+            maps = np.stack([self._map(blocked, parked, g, None) for g in unique])
+            self.maps[w, rebuild] = maps[np.asarray(inverse).reshape(-1)]
+
+    def _map(
+        self, blocked: NDArray[np.bool_], parked: NDArray[np.bool_] | None, goal: Array, half: Array | None
+    ) -> Array:
+        """The map to ``goal`` round the obstacles and, where the goal stays reachable, the parked discs."""
+        if parked is not None:
+            try:
+                return distance_map(self.grid, parked, goal, self._graph, half)
+            except ValueError:  # the parked agents cover the area or enclose the goal: plan through them
+                pass
+        return distance_map(self.grid, blocked, goal, self._graph, half)
 
     def distance(self, pos: Array) -> Array:
         """Geodesic distance ``(B, N)`` of every agent ``(B, N, dim)`` to its goal."""

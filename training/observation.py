@@ -10,6 +10,7 @@ it (obstacles within ``ray_range``, agents within the sensing radius, its own od
 | field | 3 | field force along / across the goal direction over ``speed_cap`` (clipped to +-1), ``log(1 + |F|)`` |
 | velocity | 2 | velocity along / across the goal direction over ``speed_cap`` |
 | rays | ``n_rays`` | free range along rays at angles ``2 pi k / n_rays`` from the goal direction, over ``ray_range`` |
+| | | (with ``parked``, agents parked as obstacles (``arrived_repel``) stop the rays too) |
 | history | ``2 len(lags) + 1`` | displacement over the last ``lag`` steps in the current goal frame, over |
 | | | ``speed_cap lag dt``; the fraction of the longest lag already lived |
 | neighbours | ``3 k_neighbors`` | offsets of the k nearest agents in the goal frame over the sensing radius, mask |
@@ -41,6 +42,8 @@ Array = NDArray[np.float64]
 
 #: Sphere-tracing iterations of the range scan: enough to converge within 2 cm on the families' walls.
 _TRACE_STEPS = 12
+#: The parked agents a range scan looks at: the nearest eight.
+_PARKED_SEEN = 8
 
 
 @dataclass(frozen=True)
@@ -55,6 +58,9 @@ class ObserverConfig:
     history: bool = True
     neighbors: bool = True
     heading: bool = False
+    #: The rays also stop at agents parked as stationary obstacles (``arrived_repel``), as a range sensor would:
+    #: a straggler then sees the parked agents round its goal.
+    parked: bool = False
 
     def __post_init__(self) -> None:
         require_int("observer.n_rays", self.n_rays)
@@ -66,7 +72,7 @@ class ObserverConfig:
             require_int(f"observer.lags[{i}]", lag)
         object.__setattr__(self, "lags", lags)
         require_int("observer.k_neighbors", self.k_neighbors, minimum=0)
-        for name in ("rays", "history", "neighbors", "heading"):
+        for name in ("rays", "history", "neighbors", "heading", "parked"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"observer.{name} must be true or false, got {getattr(self, name)!r}")
 
@@ -111,21 +117,45 @@ def _in_frame(v: Array, e: Array, e_perp: Array) -> Array:
     return np.stack([np.sum(v * e, axis=-1), np.sum(v * e_perp, axis=-1)], axis=-1)
 
 
-def range_scan(sim: SwarmSim, e: Array, n_rays: int, ray_range: float) -> Array:
+def range_scan(sim: SwarmSim, e: Array, n_rays: int, ray_range: float, parked: bool = False) -> Array:
     """Free range ``(B, N, n_rays)`` (m, capped at ``ray_range``) along rays at ``2 pi k / n_rays`` from ``e``,
-    by sphere tracing the obstacles' signed distance (0 for an agent touching or inside an obstacle)."""
+    by sphere tracing the obstacles' signed distance (0 for an agent touching or inside an obstacle); with
+    ``parked``, also to the first agent parked as an obstacle (``arrived_repel``) the agent would touch."""
     B, N = sim.B, sim.N
-    if not sim.obstacles.count:
-        return np.full((B, N, n_rays), ray_range)
     angles = 2 * math.pi * np.arange(n_rays) / n_rays
     c, s = np.cos(angles), np.sin(angles)
     # Ray directions (B, N, R, 2): e rotated by each angle.
     dirs = np.stack([c * e[..., :1] - s * e[..., 1:], s * e[..., :1] + c * e[..., 1:]], axis=-1)
-    origin = np.broadcast_to(sim.pos[:, :, None, :], dirs.shape).reshape(B, N * n_rays, 2)
-    t = free_distance(
-        origin, dirs.reshape(B, N * n_rays, 2), ray_range, sim.obstacles, sim.config.agent_radius, _TRACE_STEPS
-    )
-    return t.reshape(B, N, n_rays)
+    t = np.full((B, N, n_rays), ray_range)
+    if sim.obstacles.count:
+        origin = np.broadcast_to(sim.pos[:, :, None, :], dirs.shape).reshape(B, N * n_rays, 2)
+        t = free_distance(
+            origin, dirs.reshape(B, N * n_rays, 2), ray_range, sim.obstacles, sim.config.agent_radius, _TRACE_STEPS
+        ).reshape(B, N, n_rays)
+    if parked and N > 1 and sim.config.arrived_repel and sim.arrived.any():
+        t = np.minimum(t, parked_range(sim.pos, dirs, sim.arrived, 2 * sim.config.agent_radius, ray_range))
+    return t
+
+
+def parked_range(pos: Array, dirs: Array, parked: NDArray[np.bool_], reach: float, ray_range: float) -> Array:
+    """Distance ``(B, N, R)`` (m, ``ray_range`` if none) along each agent's rays ``dirs`` ``(B, N, R, 2)`` to the
+    first of the ``_PARKED_SEEN`` nearest parked agents (``parked`` ``(B, N)``) whose centre comes within
+    ``reach`` (m, two agent radii: contact); 0 along the rays towards one it already touches."""
+    B, N = parked.shape
+    off = pos[:, None, :, :] - pos[:, :, None, :]  # (B, N, N, 2): from agent i to agent j
+    d2 = np.sum(off * off, axis=-1)
+    seen = parked[:, None, :] & ~np.eye(N, dtype=bool) & (d2 < (ray_range + reach) ** 2)
+    d2 = np.where(seen, d2, np.inf)
+    if N > _PARKED_SEEN:  # the nearest few stop the rays first; the rest cost the (B, N, R, N) products
+        near = np.argpartition(d2, _PARKED_SEEN - 1, axis=-1)[..., :_PARKED_SEEN]
+        off = np.take_along_axis(off, near[..., None], axis=2)
+        d2 = np.take_along_axis(d2, near, axis=-1)
+    along = np.einsum("bnrd,bnkd->bnrk", dirs, off)
+    miss = d2[:, :, None, :] - along * along  # squared distance of the centre from the ray's line
+    hit = np.isfinite(d2)[:, :, None, :] & (along > 0) & (miss < reach * reach)
+    first = along - np.sqrt(np.maximum(reach * reach - miss, 0.0))
+    first = np.where(hit, np.maximum(first, 0.0), ray_range)
+    return np.minimum(first.min(axis=-1), ray_range)
 
 
 class ResidualObserver:
@@ -173,7 +203,7 @@ class ResidualObserver:
             _in_frame(sim.vel, e, e_perp) / cap,
         ]
         if cfg.rays:
-            parts.append(range_scan(sim, e, cfg.n_rays, cfg.ray_range) / cfg.ray_range)
+            parts.append(range_scan(sim, e, cfg.n_rays, cfg.ray_range, cfg.parked) / cfg.ray_range)
         if cfg.history:
             for lag in cfg.lags:
                 past = self.hist[:, :, (self.head - lag) % self.size]

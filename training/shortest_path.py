@@ -14,8 +14,9 @@ what a residual of the same ``u_max`` can reach (a reference, not a proof of opt
 controller.
 
 A target area is a goal as a whole (the map measures the distance to the area, which an agent reaches on
-entering it), and agents parked in it with ``arrived_repel`` are obstacles of the map from the step they
-arrive.
+entering it). Agents parked with ``arrived_repel`` (in an area, or at their own point goals) are obstacles
+of the map: an area's map is rebuilt on every arrival, the point-goal maps of the agents still moving at
+most every ``replan_every`` steps, and a straight segment that passes a parked agent is not in sight.
 Static goals only (point goals or a target area's centre): a moving target or an area's edges raise
 ``ValueError``, and the suite reports the policy as refused there.
 """
@@ -27,6 +28,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from swarm_env.fields.swarm import agent_repulsion_force
 from swarm_env.geometry import free_distance
 from swarm_env.validation import require_positive
 from training.geodesic import GeodesicMaps
@@ -40,6 +42,9 @@ _TIE_BREAK = np.array([0.6, 0.8, 0.0])
 #: Sphere-tracing iterations of the line-of-sight test; a segment that grazes a wall needs more and is then
 #: taken as hidden (the map's direction is used), which errs on the safe side.
 _SIGHT_STEPS = 16
+#: Clearance (m) beyond contact kept from an agent parked at its point goal: the obstacles' margin would close
+#: the 1 m gaps of a grid of goals, and the inter-agent repulsion is left to act.
+_PARKED_MARGIN = 0.2
 
 
 class ShortestPathFollower:
@@ -52,17 +57,28 @@ class ShortestPathFollower:
         direct: distance to the goal within which the straight line is taken, m.
         agree: the cosine between the field and the path above which the field's sideways part is kept
             (1: always cancelled, the earlier rule).
+        replan_every: with point goals, the fewest steps between two rebuilds of a world's maps round its
+            newly parked agents (0: never, the first version's rule: parked agents are left to the field).
     """
 
     name = "shortest"
 
     def __init__(
-        self, cell: float = 0.2, margin: float = 0.4, direct: float = 0.6, cell_3d: float = 0.25, agree: float = 0.85
+        self,
+        cell: float = 0.2,
+        margin: float = 0.4,
+        direct: float = 0.6,
+        cell_3d: float = 0.25,
+        agree: float = 0.85,
+        replan_every: int = 10,
     ) -> None:
         require_positive("shortest-path cell", cell)
         if not -1.0 <= agree <= 1.0:
             raise ValueError(f"shortest-path agree must be a cosine in [-1, 1], got {agree!r}")
         self.agree = float(agree)
+        if isinstance(replan_every, bool) or not isinstance(replan_every, int | np.integer) or replan_every < 0:
+            raise ValueError(f"shortest-path replan_every must be an integer >= 0, got {replan_every!r}")
+        self.replan_every = int(replan_every)
         require_positive("shortest-path cell_3d", cell_3d)
         require_positive("shortest-path margin", margin, allow_zero=True)
         require_positive("shortest-path direct", direct)
@@ -88,6 +104,8 @@ class ShortestPathFollower:
         self.h = 0.5 * cell
         self._sim = sim
         self._parked = np.zeros((sim.B, sim.N), bool)
+        self._planned_at = np.zeros(sim.B, np.int64)  # the step of each world's last rebuild
+        self._step = np.zeros(sim.B, np.int64)  # steps since each world's reset
         self.update_maps(sim, np.arange(sim.B))
 
     def update_maps(self, sim: Any, worlds: NDArray[np.intp]) -> None:
@@ -95,21 +113,30 @@ class ShortestPathFollower:
         target area as a whole, which an agent reaches on entering it."""
         cfg = sim.config
         worlds = np.asarray(worlds, np.intp)
-        if cfg.target_area is None:
-            self.maps.update(worlds, sim.obstacles, sim.goal)
-            return
-        # Agents parked in the area stand as obstacles to the others (arrived_repel): plan round them.
+        # Agents parked (in the area, or at their goals) stand as obstacles to the others (arrived_repel): plan
+        # round them. A reset world has none parked.
         self._parked[worlds] = sim.arrived[worlds] & cfg.arrived_repel
+        reset = ~sim.arrived[worlds].any(axis=1)
+        self._step[worlds[reset]] = 0
+        self._planned_at[worlds] = np.where(reset, -self.replan_every, self._step[worlds])  # the first is free
         discs = [sim.pos[w][self._parked[w]] for w in worlds]
+        if cfg.target_area is None:
+            moving = [~sim.arrived[w] for w in worlds]
+            grow = cfg.agent_radius + _PARKED_MARGIN
+            self.maps.update(worlds, sim.obstacles, sim.goal, None, discs, cfg.agent_radius, moving, grow)
+            return
         self.maps.update(worlds, sim.obstacles, sim.goal, sim.area_half, discs, cfg.agent_radius)
 
     def act_sim(self, sim: Any) -> Array:
         """Residuals ``(B, N, dim)`` for every agent of ``sim``."""
         cfg, pos, goal = sim.config, sim.pos, sim.goal
-        if cfg.target_area is not None and cfg.arrived_repel:
-            fresh = np.flatnonzero(np.any(sim.arrived & ~self._parked, axis=1))
-            if fresh.size:
-                self.update_maps(sim, fresh)
+        if cfg.arrived_repel and sim.N > 1 and (cfg.target_area is not None or self.replan_every):
+            fresh = np.any(sim.arrived & ~self._parked, axis=1)
+            if cfg.target_area is None:  # a map per moving agent: rebuilt at most every replan_every steps
+                fresh &= self._step - self._planned_at >= self.replan_every
+            if fresh.any():
+                self.update_maps(sim, np.flatnonzero(fresh))
+        self._step += 1
         grad = np.zeros_like(pos)
         to_goal = goal - pos
         dist = np.linalg.norm(to_goal, axis=-1)
@@ -133,10 +160,16 @@ class ShortestPathFollower:
         speed = np.minimum(cfg.speed_cap, 0.8 * dist / cfg.dt)
         v = s * speed[..., None]
         force = sim.force
-        # The field's own part (without the inter-agent repulsion, which is left to act).
+        # The field's own part and the push of parked agents (stationary obstacles like the walls); the repulsion
+        # between moving agents is left to act.
         own = force
         if sim.N > 1 and cfg.agent_repulsion > 0:
             own = sim.field.force(pos, goal, geometry=sim._geometry())  # the step's one obstacle evaluation
+            parked = sim.arrived & cfg.arrived_repel
+            if self.replan_every and cfg.target_area is None and parked.any():
+                own = own + agent_repulsion_force(
+                    pos, parked, cfg.agent_repulsion, cfg.agent_influence, cfg.agent_radius, sim._agent_pairs()
+                )
         along = np.sum(own * s, axis=-1)
         across = own - along[..., None] * s
         # Make up the speed along s that the field does not give, and cancel the field across s; never brake a
@@ -161,6 +194,9 @@ class ShortestPathFollower:
             seen = free_distance(sim.pos, ray, dist, sim.obstacles, clearance, _SIGHT_STEPS) >= dist
         if sim.config.target_area is not None:  # parked agents are no obstacles of the sim: trust the map there
             seen &= ~self._parked.any(axis=1)[:, None]
+        elif self._parked.any():
+            clearance = 2 * sim.config.agent_radius + _PARKED_MARGIN
+            seen &= ~_passes_parked(sim.pos, sim.goal, dist, sim.pos, self._parked, clearance)
         return seen
 
     # The env face (``baselines.policies.Policy``): an oracle, so it reads the env's simulator.
@@ -175,3 +211,16 @@ class ShortestPathFollower:
             return {}
         u = self.act_sim(self._sim)[0].astype(np.float32)
         return {a: u[self._names[a]] for a in observations}
+
+
+def _passes_parked(
+    pos: Array, goal: Array, dist: Array, parked_pos: Array, parked: NDArray[np.bool_], clearance: float
+) -> NDArray[np.bool_]:
+    """Agents ``(B, N)`` whose segment to the goal passes within ``clearance`` (m) of a parked agent of their world
+    (``parked_pos`` ``(B, N, dim)`` where ``parked`` ``(B, N)``), not counting one parked within it of the goal."""
+    ray = (goal - pos) / np.maximum(dist, 1e-9)[..., None]
+    off = parked_pos[:, None, :, :] - pos[:, :, None, :]  # (B, N, N, dim): agent i to agent j
+    along = np.clip(np.sum(off * ray[:, :, None, :], axis=-1), 0.0, dist[..., None])
+    gap = np.linalg.norm(off - along[..., None] * ray[:, :, None, :], axis=-1)
+    at_goal = np.linalg.norm(parked_pos[:, None, :, :] - goal[:, :, None, :], axis=-1) < clearance
+    return np.any(parked[:, None, :] & (gap < clearance) & ~at_goal, axis=-1)

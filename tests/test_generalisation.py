@@ -300,6 +300,8 @@ def test_short_mixture_run_reloads_with_its_observer(tmp_path):
     assert blanked.actor.blank == ("rays", "neighbors")
     with pytest.raises(ValueError, match="unknown block"):
         trained.load(f"{out}#blank=eyes")
+    with pytest.raises(ValueError, match="unknown block"):  # its rays never saw parked agents
+        trained.load(f"{out}#blank=parked")
 
 
 def test_blanked_blocks_show_an_empty_world():

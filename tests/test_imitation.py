@@ -204,3 +204,12 @@ def test_shipped_imitation_models_free_held_out_traps_and_keep_easy_cases():
     assert res["trap3d_u"]["zero"]["success"] == 0.0 and res["trap3d_u"]["cup3d"]["success"] >= 0.45
     assert res["scenario:sphere3d_single"]["cup3d"]["success"] == 1.0
     assert "refused" in res["trap3d_u"]["mix_dagger"] and "refused" in res["trap_v"]["cup3d"]
+
+
+def test_shipped_residual_sees_parked_agents_and_the_ablation_can_hide_them():
+    from training import policy as trained
+
+    full = trained.load(MODELS / "mix_dagger")
+    hidden = trained.load(f"{MODELS / 'mix_dagger'}#blank=parked+history")
+    assert full.actor.config.parked and not hidden.actor.config.parked
+    assert hidden.actor.blank == ("history",) and full.actor.config.n_rays == hidden.actor.config.n_rays

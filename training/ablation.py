@@ -4,8 +4,9 @@
 
 The policy runs the evaluation suite's rows (``training.suite``) as trained, then with each block of its
 goal-frame observation (``training.observation``: ``rays``, ``history``, ``neighbors``, ``heading``) shown
-as an empty world would show it (free rays, no motion, no neighbours, the goal along x), on the same
-held-out seeds, beside the zero residual. Writes ``ablation.md`` and ``ablation.json`` into ``--out`` (atomically).
+as an empty world would show it (free rays, no motion, no neighbours, the goal along x), and with rays that
+pass parked agents (``parked``, for an observer with ``observer.parked``), on the same held-out seeds, beside
+the zero residual. Writes ``ablation.md`` and ``ablation.json`` into ``--out`` (atomically).
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ from typing import Any
 
 from swarm_env.fileio import atomic_write_text
 
-VARIANTS = ("full", "rays", "history", "neighbors", "heading")
+VARIANTS = ("full", "rays", "history", "neighbors", "heading", "parked")
 
 
 def run(policy_path: str, rows: Sequence[str], episodes: int) -> dict[str, Any]:
@@ -28,7 +29,8 @@ def run(policy_path: str, rows: Sequence[str], episodes: int) -> dict[str, Any]:
     from training.policy import load
 
     base = load(policy_path)
-    blocks = base.actor.config.blocks() if getattr(base, "actor", None) is not None else {}
+    observer = base.actor.config if getattr(base, "actor", None) is not None else None
+    blocks = {} if observer is None else {**observer.blocks(), **({"parked": None} if observer.parked else {})}
     if not blocks:
         raise ValueError(f"{policy_path}: not a model trained with the residual observer")
     policies: dict[str, Any] = {"full": base}

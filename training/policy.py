@@ -18,6 +18,7 @@ a ``SwarmSim`` at once, and ``TrainedPolicy`` uses one on the env's simulator.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from pathlib import Path
 from typing import Any
@@ -153,7 +154,8 @@ def load(path: str | os.PathLike[str]) -> TrainedPolicy:
     """The trained policy saved at ``path`` (a model zip or a run/export folder; an RLlib checkpoint folder of
     ``swarm-train --backend rllib``, ``model/`` or its run folder), on the CPU, read as data: nothing in the file
     is run (``training.archive``); a refused or corrupt file raises ValueError. A path ending in
-    ``#blank=rays+history`` shows those observer blocks empty to the model (an input ablation)."""
+    ``#blank=rays+history`` shows those observer blocks empty to the model (an input ablation); ``parked``
+    lets the rays pass the parked agents (``observer.parked``)."""
     path, _, blank = str(path).partition("#blank=")
     for folder in (Path(path), Path(path) / "model"):
         if (folder / "rllib_checkpoint.json").is_file():
@@ -172,10 +174,13 @@ def load(path: str | os.PathLike[str]) -> TrainedPolicy:
         return TrainedPolicy(model, name=str(path))
     policy = ObserverPolicy(model, name=str(path))
     if blank:
-        policy.actor.blank = tuple(blank.split("+"))
-        observer_blocks = observer.blocks()
-        unknown = sorted(set(policy.actor.blank) - set(observer_blocks))
+        names = tuple(blank.split("+"))
+        observer_blocks = [*observer.blocks(), *(["parked"] if observer.parked else [])]
+        unknown = sorted(set(names) - set(observer_blocks))
         if unknown:
             raise ValueError(f"#blank=: unknown block(s) {unknown}; the model's observer has {sorted(observer_blocks)}")
+        if "parked" in names:  # not a block of its own: the rays that the parked agents stop, let through
+            policy.actor.config = dataclasses.replace(observer, parked=False)
+        policy.actor.blank = tuple(n for n in names if n != "parked")
         policy.name = f"{path} (blank {blank})"
     return policy

@@ -524,8 +524,10 @@ def test_hpf_chunked_sums_equal_one_pass(monkeypatch):
     goal = np.broadcast_to([17.0, 17.0], q.shape)
     chunked_f, chunked_u = fld.force(q, goal), fld.potential(q, goal)
     monkeypatch.setattr(hpf, "_CHUNK_ELEMENTS", 1 << 40)
-    np.testing.assert_allclose(chunked_f, fld.force(q, goal), rtol=1e-13, atol=1e-13)
-    np.testing.assert_allclose(chunked_u, fld.potential(q, goal), rtol=1e-13)
+    # Equal to rounding: the chunks sum in another order, and how far that moves a sum depends on the CPU's
+    # vector width (1e-13 held on one machine; another differed by 1.8e-12 on forces of order 0.1).
+    np.testing.assert_allclose(chunked_f, fld.force(q, goal), rtol=1e-10, atol=1e-10)
+    np.testing.assert_allclose(chunked_u, fld.potential(q, goal), rtol=1e-10)
 
 
 def test_hpf_goal_core_is_a_c1_quadratic_well():

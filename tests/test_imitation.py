@@ -65,6 +65,12 @@ def test_imitation_config_is_checked_and_named():
         ImitationSection(teacher="shortest", beta_decay=1.5)
     with pytest.raises(ValueError, match="imitation.final_lr_fraction"):
         ImitationSection(teacher="shortest", final_lr_fraction=0.0)
+    with pytest.raises(ValueError, match="imitation.replan_every"):
+        ImitationSection(teacher="shortest", replan_every=-1)
+    # The shipped config keeps the teacher its model learned from; the third version's replans.
+    configs = cli.Path(cli.__file__).parent / "configs"
+    assert train_config.load_config(configs / "mix_dagger.toml").imitation.replan_every == 0
+    assert train_config.load_config(configs / "mix_dagger_parked.toml").imitation.replan_every == 10
     with pytest.raises(ValueError, match="imitation.iterations"):
         train_config.config_from_mapping({"imitation": {"teacher": "shortest", "iterations": 0}})
     with pytest.raises(ValueError, match="total_steps = 0 trains nothing"):
@@ -206,10 +212,16 @@ def test_shipped_imitation_models_free_held_out_traps_and_keep_easy_cases():
     assert "refused" in res["trap3d_u"]["mix_dagger"] and "refused" in res["trap_v"]["cup3d"]
 
 
-def test_shipped_residual_sees_parked_agents_and_the_ablation_can_hide_them():
-    from training import policy as trained
+def test_the_ablation_lets_the_rays_pass_parked_agents(monkeypatch):
+    import dataclasses
 
-    full = trained.load(MODELS / "mix_dagger")
+    shipped = trained.load(MODELS / "mix_dagger")
+    assert not shipped.actor.config.parked  # the shipped (second) version never saw parked agents
+    with pytest.raises(ValueError, match="unknown block"):
+        trained.load(f"{MODELS / 'mix_dagger'}#blank=parked")
+    # A model whose rays stop at parked agents (the third version): `parked` lets them through.
+    seeing = dataclasses.replace(shipped.actor.config, parked=True)
+    monkeypatch.setattr(trained, "observer_of", lambda model: seeing)
     hidden = trained.load(f"{MODELS / 'mix_dagger'}#blank=parked+history")
-    assert full.actor.config.parked and not hidden.actor.config.parked
-    assert hidden.actor.blank == ("history",) and full.actor.config.n_rays == hidden.actor.config.n_rays
+    assert not hidden.actor.config.parked and hidden.actor.blank == ("history",)
+    assert hidden.actor.config.n_rays == seeing.n_rays

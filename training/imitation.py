@@ -55,6 +55,9 @@ class ImitationSection:
     max_samples: int = 1_500_000
     #: The teacher's clearance from the obstacles beyond the agent radius, m.
     margin: float = 0.4
+    #: The teacher's replanning round agents parked at their point goals (``ShortestPathFollower``): at most
+    #: every this many steps; 0: never (the second version's teacher, which the shipped model learned from).
+    replan_every: int = 10
     #: Rounds of fitting PPO's value net to the imitated policy's returns afterwards (``steps_per_iteration``
     #: steps each), so that PPO's first advantages are not those of a random critic; 0: none.
     value_rounds: int = 2
@@ -64,6 +67,7 @@ class ImitationSection:
         for name in ("iterations", "steps_per_iteration", "epochs", "batch_size", "max_samples"):
             require_int(f"imitation.{name}", getattr(self, name))
         require_int("imitation.value_rounds", self.value_rounds, minimum=0)
+        require_int("imitation.replan_every", self.replan_every, minimum=0)
         require_positive("imitation.learning_rate", self.learning_rate)
         if not 0 < self.final_lr_fraction <= 1:
             raise ValueError(f"imitation.final_lr_fraction must be in (0, 1], got {self.final_lr_fraction!r}")
@@ -80,9 +84,9 @@ def sub_envs(venv: Any) -> list[SwarmVecEnv]:
 class Teacher:
     """The shortest-path follower of every world of one ``SwarmVecEnv``, its maps kept current at resets."""
 
-    def __init__(self, env: SwarmVecEnv, margin: float) -> None:
+    def __init__(self, env: SwarmVecEnv, margin: float, replan_every: int = 10) -> None:
         self.env = env
-        self.follower = ShortestPathFollower(margin=margin)
+        self.follower = ShortestPathFollower(margin=margin, replan_every=replan_every)
         self.follower.reset_sim(env.sim)
         self.hook: Callable[[NDArray[np.intp]], None] = self._update
         env.reset_hooks.append(self.hook)
@@ -120,7 +124,7 @@ def imitate(model: Any, venv: Any, cfg: ImitationSection, seed: int) -> list[dic
     venv.seed(seed)
     obs = venv.reset()
     envs = sub_envs(venv)
-    teachers = [Teacher(env, cfg.margin) for env in envs]
+    teachers = [Teacher(env, cfg.margin, cfg.replan_every) for env in envs]
     params = [*policy.features_extractor.parameters(), *policy.mlp_extractor.policy_net.parameters()]
     params += list(policy.action_net.parameters())
     optim = th.optim.Adam(params, lr=cfg.learning_rate)

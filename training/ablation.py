@@ -29,8 +29,7 @@ def run(policy_path: str, rows: Sequence[str], episodes: int) -> dict[str, Any]:
     from training.policy import load
 
     base = load(policy_path)
-    observer = base.actor.config if getattr(base, "actor", None) is not None else None
-    blocks = {} if observer is None else {**observer.blocks(), **({"parked": None} if observer.parked else {})}
+    blocks = base.actor.config.blank_names() if getattr(base, "actor", None) is not None else []
     if not blocks:
         raise ValueError(f"{policy_path}: not a model trained with the residual observer")
     policies: dict[str, Any] = {"full": base}

@@ -95,6 +95,11 @@ class ObserverConfig:
                 at += width
         return out
 
+    def blank_names(self) -> list[str]:
+        """What an input ablation can hide (``#blank=``): the blocks that are on, and ``parked`` where the rays
+        stop at parked agents."""
+        return [*self.blocks(), *(["parked"] if self.parked else [])]
+
     def to_mapping(self) -> dict[str, Any]:
         d = asdict(self)
         d["lags"] = list(self.lags)

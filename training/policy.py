@@ -175,10 +175,10 @@ def load(path: str | os.PathLike[str]) -> TrainedPolicy:
     policy = ObserverPolicy(model, name=str(path))
     if blank:
         names = tuple(blank.split("+"))
-        observer_blocks = [*observer.blocks(), *(["parked"] if observer.parked else [])]
-        unknown = sorted(set(names) - set(observer_blocks))
+        hideable = observer.blank_names()
+        unknown = sorted(set(names) - set(hideable))
         if unknown:
-            raise ValueError(f"#blank=: unknown block(s) {unknown}; the model's observer has {sorted(observer_blocks)}")
+            raise ValueError(f"#blank=: unknown block(s) {unknown}; the model's observer has {sorted(hideable)}")
         if "parked" in names:  # not a block of its own: the rays that the parked agents stop, let through
             policy.actor.config = dataclasses.replace(observer, parked=False)
         policy.actor.blank = tuple(n for n in names if n != "parked")

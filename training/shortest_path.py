@@ -30,7 +30,7 @@ from numpy.typing import NDArray
 
 from swarm_env.fields.swarm import agent_repulsion_force
 from swarm_env.geometry import free_distance
-from swarm_env.validation import require_positive
+from swarm_env.validation import require_int, require_positive
 from training.geodesic import GeodesicMaps
 
 Obs = dict[str, NDArray[np.float32]]
@@ -76,8 +76,7 @@ class ShortestPathFollower:
         if not -1.0 <= agree <= 1.0:
             raise ValueError(f"shortest-path agree must be a cosine in [-1, 1], got {agree!r}")
         self.agree = float(agree)
-        if isinstance(replan_every, bool) or not isinstance(replan_every, int | np.integer) or replan_every < 0:
-            raise ValueError(f"shortest-path replan_every must be an integer >= 0, got {replan_every!r}")
+        require_int("shortest-path replan_every", replan_every, minimum=0)
         self.replan_every = int(replan_every)
         require_positive("shortest-path cell_3d", cell_3d)
         require_positive("shortest-path margin", margin, allow_zero=True)
@@ -104,8 +103,7 @@ class ShortestPathFollower:
         self.h = 0.5 * cell
         self._sim = sim
         self._parked = np.zeros((sim.B, sim.N), bool)
-        self._planned_at = np.zeros(sim.B, np.int64)  # the step of each world's last rebuild
-        self._step = np.zeros(sim.B, np.int64)  # steps since each world's reset
+        self._since = np.zeros(sim.B, np.int64)  # steps since each world's last rebuild round parked agents
         self.update_maps(sim, np.arange(sim.B))
 
     def update_maps(self, sim: Any, worlds: NDArray[np.intp]) -> None:
@@ -116,9 +114,8 @@ class ShortestPathFollower:
         # Agents parked (in the area, or at their goals) stand as obstacles to the others (arrived_repel): plan
         # round them. A reset world has none parked.
         self._parked[worlds] = sim.arrived[worlds] & cfg.arrived_repel
-        reset = ~sim.arrived[worlds].any(axis=1)
-        self._step[worlds[reset]] = 0
-        self._planned_at[worlds] = np.where(reset, -self.replan_every, self._step[worlds])  # the first is free
+        # A reset world's first rebuild is not held back.
+        self._since[worlds] = np.where(sim.arrived[worlds].any(axis=1), 0, self.replan_every)
         discs = [sim.pos[w][self._parked[w]] for w in worlds]
         if cfg.target_area is None:
             moving = [~sim.arrived[w] for w in worlds]
@@ -133,10 +130,10 @@ class ShortestPathFollower:
         if cfg.arrived_repel and sim.N > 1 and (cfg.target_area is not None or self.replan_every):
             fresh = np.any(sim.arrived & ~self._parked, axis=1)
             if cfg.target_area is None:  # a map per moving agent: rebuilt at most every replan_every steps
-                fresh &= self._step - self._planned_at >= self.replan_every
+                fresh &= self._since >= self.replan_every
             if fresh.any():
                 self.update_maps(sim, np.flatnonzero(fresh))
-        self._step += 1
+        self._since += 1
         grad = np.zeros_like(pos)
         to_goal = goal - pos
         dist = np.linalg.norm(to_goal, axis=-1)
@@ -196,7 +193,7 @@ class ShortestPathFollower:
             seen &= ~self._parked.any(axis=1)[:, None]
         elif self._parked.any():
             clearance = 2 * sim.config.agent_radius + _PARKED_MARGIN
-            seen &= ~_passes_parked(sim.pos, sim.goal, dist, sim.pos, self._parked, clearance)
+            seen &= ~_passes_parked(sim.pos, sim.goal, dist, self._parked, clearance)
         return seen
 
     # The env face (``baselines.policies.Policy``): an oracle, so it reads the env's simulator.
@@ -214,13 +211,13 @@ class ShortestPathFollower:
 
 
 def _passes_parked(
-    pos: Array, goal: Array, dist: Array, parked_pos: Array, parked: NDArray[np.bool_], clearance: float
+    pos: Array, goal: Array, dist: Array, parked: NDArray[np.bool_], clearance: float
 ) -> NDArray[np.bool_]:
-    """Agents ``(B, N)`` whose segment to the goal passes within ``clearance`` (m) of a parked agent of their world
-    (``parked_pos`` ``(B, N, dim)`` where ``parked`` ``(B, N)``), not counting one parked within it of the goal."""
+    """Agents ``(B, N)`` at ``pos`` whose segment to the goal passes within ``clearance`` (m) of an agent of their
+    world flagged in ``parked`` ``(B, N)``, not counting one parked within it of the goal."""
     ray = (goal - pos) / np.maximum(dist, 1e-9)[..., None]
-    off = parked_pos[:, None, :, :] - pos[:, :, None, :]  # (B, N, N, dim): agent i to agent j
+    off = pos[:, None, :, :] - pos[:, :, None, :]  # (B, N, N, dim): agent i to agent j
     along = np.clip(np.sum(off * ray[:, :, None, :], axis=-1), 0.0, dist[..., None])
     gap = np.linalg.norm(off - along[..., None] * ray[:, :, None, :], axis=-1)
-    at_goal = np.linalg.norm(parked_pos[:, None, :, :] - goal[:, :, None, :], axis=-1) < clearance
+    at_goal = np.linalg.norm(pos[:, None, :, :] - goal[:, :, None, :], axis=-1) < clearance
     return np.any(parked[:, None, :] & (gap < clearance) & ~at_goal, axis=-1)

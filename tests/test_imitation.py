@@ -8,13 +8,14 @@ import os
 import numpy as np
 import pytest
 
+from swarm_env.sim import SwarmSim
 from training import config as train_config
 from training import families
 from training import policy as trained
 from training import train as cli
 from training.evaluation import rollout
 from training.imitation import ImitationSection, Teacher
-from training.observation import ObserverConfig
+from training.observation import ObserverConfig, ResidualObserver
 from training.shortest_path import ShortestPathFollower
 from training.vec_env import SwarmVecEnv
 
@@ -67,6 +68,12 @@ def test_imitation_config_is_checked_and_named():
         ImitationSection(teacher="shortest", final_lr_fraction=0.0)
     with pytest.raises(ValueError, match="imitation.replan_every"):
         ImitationSection(teacher="shortest", replan_every=-1)
+    with pytest.raises(ValueError, match="imitation.loss.*'huber'"):
+        ImitationSection(teacher="shortest", loss="huber")
+    with pytest.raises(ValueError, match="imitation.action_noise.*-0.1"):
+        ImitationSection(teacher="shortest", action_noise=-0.1)
+    with pytest.raises(ValueError, match="imitation.noise_steps"):
+        ImitationSection(teacher="shortest", noise_steps=0)
     # The shipped config keeps the teacher its model learned from; the third version's replans.
     configs = cli.Path(cli.__file__).parent / "configs"
     assert train_config.load_config(configs / "mix_dagger.toml").imitation.replan_every == 0
@@ -184,6 +191,68 @@ def test_recurrent_comparison_runs_both_memories_on_the_suite(tmp_path):
     assert result["rows"][0]["results"]["zero"]["success"] == 1.0
     assert "| `free` |" in (tmp_path / "recurrent.md").read_text()
     assert recurrent.main(["--config", args[1], "--steps", "0", "--out", str(tmp_path)]) == 2
+
+
+@pytest.mark.parametrize(("loss", "pushes"), [("mse", (0.2, 0.6)), ("l1", (0.95, 1.05))])
+def test_the_l1_student_keeps_the_majoritys_push_where_mse_averages(loss, pushes):
+    """One observation labelled +1 (70 %) or -1 (30 %) across: the squared error fits their mean, 0.4; the
+    absolute error their median, the majority's whole push."""
+    import torch as th
+    from stable_baselines3 import PPO
+
+    from training.imitation import _regress, policy_mean
+
+    th.manual_seed(0)
+    cfg, sampler = families.make_family("trap_U")
+    env = SwarmVecEnv(cfg, 1, sampler=sampler, observer=ObserverConfig(n_rays=8))
+    model = PPO("MlpPolicy", env, policy_kwargs={"net_arch": [16]}, seed=0, device="cpu")
+    rng = np.random.default_rng(0)
+    x = np.tile(env.reset()[:1], (2000, 1))
+    y = np.zeros((2000, 2), np.float32)
+    y[:, 1] = np.where(rng.random(2000) < 0.7, 1.0, -1.0)
+    section = ImitationSection(teacher="shortest", loss=loss, epochs=60, batch_size=500, learning_rate=3e-3)
+    optim = th.optim.Adam(model.policy.parameters(), lr=section.learning_rate)
+    _regress(model.policy, optim, x, y, section, rng)
+    with th.no_grad():
+        across = float(policy_mean(model.policy, th.as_tensor(x[:1]))[0, 1])
+    assert pushes[0] < across < pushes[1], (loss, across)
+
+
+def test_the_rollout_disturbance_has_its_spread_and_correlation_time():
+    from training.imitation import disturbance_step
+
+    rng = np.random.default_rng(0)
+    keep = float(np.exp(-1.0 / 10))
+    noise = rng.normal(0.0, 0.5, (4000, 2))
+    trace = []
+    for _ in range(60):
+        noise = disturbance_step(noise, keep, 0.5, rng)
+        trace.append(noise)
+    trace = np.asarray(trace)  # (T, M, 2)
+    assert abs(trace.std() - 0.5) < 0.01
+    lag10 = np.mean(trace[10:] * trace[:-10]) / trace.var()
+    assert abs(lag10 - np.exp(-1.0)) < 0.03  # correlation e^-1 after the correlation time
+
+
+def test_an_observer_without_velocity_drops_just_those_two_columns():
+    cfg, sampler = families.make_family("trap_U")
+    sim = SwarmSim(cfg, 2, sampler=sampler)
+    sim.reset([3, 4])
+    with_v, without = ObserverConfig(n_rays=8), ObserverConfig(n_rays=8, velocity=False)
+    observers = [ResidualObserver(c, 2, sim.N) for c in (with_v, without)]
+    for o in observers:
+        o.reset(sim)
+    for _ in range(6):
+        sim.step(np.full((2, sim.N, 2), 0.3))
+        for o in observers:
+            o.push(sim)
+    full, reduced = (o.features(sim) for o in observers)
+    assert without.obs_dim == with_v.obs_dim - 2 == reduced.shape[-1]
+    assert np.abs(full[..., 5:7]).max() > 0.05  # the agents move: the dropped columns were not empty
+    np.testing.assert_array_equal(reduced, np.delete(full, [5, 6], axis=-1))
+    assert without.blocks()["rays"] == slice(5, 13) and with_v.blocks()["rays"] == slice(7, 15)
+    with pytest.raises(ValueError, match="observer.velocity"):
+        ObserverConfig(velocity="no")
 
 
 # -- the shipped imitation models ------------------------------------------------------------------------

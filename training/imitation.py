@@ -34,6 +34,8 @@ from training.vec_env import SwarmVecEnv
 log = logging.getLogger("training.train")
 
 TEACHERS = ("", "shortest")
+#: Regression losses of the student's mean on the teacher's labels.
+LOSSES = ("mse", "l1")
 
 
 @dataclass(frozen=True)
@@ -61,13 +63,27 @@ class ImitationSection:
     #: Rounds of fitting PPO's value net to the imitated policy's returns afterwards (``steps_per_iteration``
     #: steps each), so that PPO's first advantages are not those of a random critic; 0: none.
     value_rounds: int = 2
+    #: ``mse`` fits the labels' conditional mean, ``l1`` their median (per action component). Where the student
+    #: cannot tell two labels apart (which side of a trap, sidestep now or later), the mean is a weaker push than
+    #: either, and the field then carries the agent in; the median keeps the push of the majority.
+    loss: str = "mse"
+    #: Spread of a slowly varying disturbance added to every executed action during the rollouts (the labels stay
+    #: the teacher's), as a fraction of the action bound; 0: none. A student that sees its own displacement
+    #: history can learn to repeat its last push (the teacher's pushes change slowly); under the disturbance the
+    #: past displacement no longer tells the present label, so the student must read it from the world.
+    action_noise: float = 0.0
+    #: Correlation time of that disturbance, steps (an Ornstein-Uhlenbeck process sampled every step).
+    noise_steps: int = 10
 
     def __post_init__(self) -> None:
         require_choice("imitation.teacher", self.teacher, TEACHERS)
+        require_choice("imitation.loss", self.loss, LOSSES)
         for name in ("iterations", "steps_per_iteration", "epochs", "batch_size", "max_samples"):
             require_int(f"imitation.{name}", getattr(self, name))
         require_int("imitation.value_rounds", self.value_rounds, minimum=0)
         require_int("imitation.replan_every", self.replan_every, minimum=0)
+        require_positive("imitation.action_noise", self.action_noise, allow_zero=True)
+        require_int("imitation.noise_steps", self.noise_steps)
         require_positive("imitation.learning_rate", self.learning_rate)
         if not 0 < self.final_lr_fraction <= 1:
             raise ValueError(f"imitation.final_lr_fraction must be in (0, 1], got {self.final_lr_fraction!r}")
@@ -108,6 +124,13 @@ class Teacher:
         self.env.reset_hooks.remove(self.hook)
 
 
+def disturbance_step(noise: NDArray[np.float64], keep: float, spread: float,
+                     rng: np.random.Generator) -> NDArray[np.float64]:  # fmt: skip
+    """One step of the Ornstein-Uhlenbeck disturbance ``(M, dim)``: correlation ``keep`` to the last step, stationary
+    standard deviation ``spread`` (action units)."""
+    return keep * noise + np.sqrt(1.0 - keep * keep) * rng.normal(0.0, spread, noise.shape)
+
+
 def policy_mean(policy: Any, obs: Any) -> Any:
     """The SB3 actor-critic policy's mean action for an observation batch (a torch tensor)."""
     features = policy.extract_features(obs, policy.pi_features_extractor)
@@ -132,6 +155,9 @@ def imitate(model: Any, venv: Any, cfg: ImitationSection, seed: int) -> list[dic
     data_x = np.zeros((cfg.max_samples, obs.shape[1]), np.float32)
     data_y = np.zeros((cfg.max_samples, int(venv.action_space.shape[0])), np.float32)
     filled, head = 0, 0
+    keep = float(np.exp(-1.0 / cfg.noise_steps))  # the disturbance's step-to-step correlation
+    # Drawn only when on, so that a run without it keeps the random stream (and the weights) of earlier versions.
+    noise = rng.normal(0.0, cfg.action_noise * bound, (len(obs), data_y.shape[1])) if cfg.action_noise else 0.0
     rows: list[dict[str, Any]] = []
     try:
         for it in range(cfg.iterations):
@@ -144,7 +170,11 @@ def imitate(model: Any, venv: Any, cfg: ImitationSection, seed: int) -> list[dic
                 with th.no_grad():
                     student = policy_mean(policy, th.as_tensor(obs)).numpy()
                 take = rng.random(len(obs)) < beta
-                actions = np.clip(np.where(take[:, None], labels, student), -bound, bound)
+                actions = np.where(take[:, None], labels, student)
+                if cfg.action_noise:
+                    noise = disturbance_step(noise, keep, cfg.action_noise * bound, rng)
+                    actions = actions + noise
+                actions = np.clip(actions, -bound, bound)
                 n = int(moving.sum())
                 idx = (head + np.arange(n)) % cfg.max_samples
                 data_x[idx], data_y[idx] = obs[moving], labels[moving]
@@ -235,7 +265,8 @@ def _fit_value(model: Any, venv: Any, obs: NDArray[np.float32], cfg: ImitationSe
 
 def _regress(policy: Any, optim: Any, x: NDArray[np.float32], y: NDArray[np.float32], cfg: ImitationSection,
              rng: np.random.Generator) -> float:  # fmt: skip
-    """``cfg.epochs`` passes of mean-squared regression of the policy's mean on ``y``; the last pass's loss."""
+    """``cfg.epochs`` passes of regression (``cfg.loss``: squared or absolute error) of the policy's mean on ``y``;
+    the last pass's mean loss."""
     import torch as th
 
     xt, yt = th.as_tensor(x), th.as_tensor(y)
@@ -246,7 +277,8 @@ def _regress(policy: Any, optim: Any, x: NDArray[np.float32], y: NDArray[np.floa
         loss_sum, count = 0.0, 0
         for start in range(0, len(x), cfg.batch_size):
             batch = order[start : start + cfg.batch_size]
-            loss = th.mean((policy_mean(policy, xt[batch]) - yt[batch]) ** 2)
+            err = policy_mean(policy, xt[batch]) - yt[batch]
+            loss = th.mean(err * err) if cfg.loss == "mse" else th.mean(th.abs(err))
             optim.zero_grad()
             loss.backward()
             optim.step()

@@ -8,7 +8,7 @@ it (obstacles within ``ray_range``, agents within the sensing radius, its own od
 | --- | --- | --- |
 | goal | 2 | ``log(1 + d)`` (d: distance to the goal, m), ``min(u_max / speed_cap, 1)`` |
 | field | 3 | field force along / across the goal direction over ``speed_cap`` (clipped to +-1), ``log(1 + |F|)`` |
-| velocity | 2 | velocity along / across the goal direction over ``speed_cap`` |
+| velocity | 2 | (``velocity``, on by default) velocity along / across the goal direction over ``speed_cap`` |
 | rays | ``n_rays`` | free range along rays at angles ``2 pi k / n_rays`` from the goal direction, over ``ray_range`` |
 | | | (with ``parked``, agents parked as obstacles (``arrived_repel``) stop the rays too) |
 | history | ``2 len(lags) + 1`` | displacement over the last ``lag`` steps in the current goal frame, over |
@@ -61,6 +61,9 @@ class ObserverConfig:
     #: The rays also stop at agents parked as stationary obstacles (``arrived_repel``), as a range sensor would:
     #: a straggler then sees the parked agents round its goal.
     parked: bool = False
+    #: The agent's own velocity. A single integrator's velocity is the field plus the last push (and noise): it
+    #: tells the policy its previous action, not its state.
+    velocity: bool = True
 
     def __post_init__(self) -> None:
         require_int("observer.n_rays", self.n_rays)
@@ -72,22 +75,27 @@ class ObserverConfig:
             require_int(f"observer.lags[{i}]", lag)
         object.__setattr__(self, "lags", lags)
         require_int("observer.k_neighbors", self.k_neighbors, minimum=0)
-        for name in ("rays", "history", "neighbors", "heading", "parked"):
+        for name in ("rays", "history", "neighbors", "heading", "parked", "velocity"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"observer.{name} must be true or false, got {getattr(self, name)!r}")
 
     @property
     def obs_dim(self) -> int:
-        n = 7
+        n = self._base
         n += self.n_rays if self.rays else 0
         n += 2 * len(self.lags) + 1 if self.history else 0
         n += 3 * self.k_neighbors if self.neighbors else 0
         n += 2 if self.heading else 0
         return n
 
+    @property
+    def _base(self) -> int:
+        """Width of the blocks always on: goal, field, and velocity where it is on."""
+        return 7 if self.velocity else 5
+
     def blocks(self) -> dict[str, slice]:
         """Column ranges of the optional blocks (``rays``, ``history``, ``neighbors``, ``heading``) that are on."""
-        out, at = {}, 7
+        out, at = {}, self._base
         for name, width in (("rays", self.n_rays), ("history", 2 * len(self.lags) + 1),
                             ("neighbors", 3 * self.k_neighbors), ("heading", 2)):  # fmt: skip
             if getattr(self, name) and width:
@@ -205,8 +213,9 @@ class ResidualObserver:
             np.full((B, N, 1), min(c.u_max / cap, 1.0)),
             np.clip(force / cap, -1.0, 1.0),
             np.log1p(np.sqrt(np.sum(sim.force * sim.force, axis=-1)))[..., None],
-            _in_frame(sim.vel, e, e_perp) / cap,
         ]
+        if cfg.velocity:
+            parts.append(_in_frame(sim.vel, e, e_perp) / cap)
         if cfg.rays:
             parts.append(range_scan(sim, e, cfg.n_rays, cfg.ray_range, cfg.parked) / cfg.ray_range)
         if cfg.history:

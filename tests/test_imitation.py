@@ -72,6 +72,8 @@ def test_imitation_config_is_checked_and_named():
         ImitationSection(teacher="shortest", loss="huber")
     with pytest.raises(ValueError, match="imitation.action_noise.*-0.1"):
         ImitationSection(teacher="shortest", action_noise=-0.1)
+    with pytest.raises(ValueError, match="imitation.shortfall_weight.*0.5"):
+        ImitationSection(teacher="shortest", shortfall_weight=0.5)
     with pytest.raises(ValueError, match="imitation.noise_steps"):
         ImitationSection(teacher="shortest", noise_steps=0)
     # The shipped config keeps the teacher its model learned from; the third version's replans.
@@ -193,10 +195,15 @@ def test_recurrent_comparison_runs_both_memories_on_the_suite(tmp_path):
     assert recurrent.main(["--config", args[1], "--steps", "0", "--out", str(tmp_path)]) == 2
 
 
-@pytest.mark.parametrize(("loss", "pushes"), [("mse", (0.2, 0.6)), ("l1", (0.95, 1.05))])
-def test_the_l1_student_keeps_the_majoritys_push_where_mse_averages(loss, pushes):
-    """One observation labelled +1 (70 %) or -1 (30 %) across: the squared error fits their mean, 0.4; the
-    absolute error their median, the majority's whole push."""
+@pytest.mark.parametrize(
+    ("loss", "weight", "upper", "pushes"),
+    [("mse", 1.0, -1.0, (0.2, 0.6)), ("l1", 1.0, -1.0, (0.95, 1.05)),
+     ("mse", 1.0, 0.0, (0.65, 0.75)), ("mse", 9.0, 0.0, (0.9, 1.0))],
+)  # fmt: skip
+def test_the_student_fits_the_mean_the_median_or_an_expectile_of_its_labels(loss, weight, upper, pushes):
+    """One observation labelled 1 across (70 %) or ``upper`` (30 %). Against -1 the squared error fits the mean,
+    0.4, the absolute error the median, the majority's whole push. Against no push the squared error fits 0.7,
+    and a shortfall weight w the expectile 0.7 w / (0.7 w + 0.3), 0.95 for w = 9."""
     import torch as th
     from stable_baselines3 import PPO
 
@@ -209,13 +216,14 @@ def test_the_l1_student_keeps_the_majoritys_push_where_mse_averages(loss, pushes
     rng = np.random.default_rng(0)
     x = np.tile(env.reset()[:1], (2000, 1))
     y = np.zeros((2000, 2), np.float32)
-    y[:, 1] = np.where(rng.random(2000) < 0.7, 1.0, -1.0)
-    section = ImitationSection(teacher="shortest", loss=loss, epochs=60, batch_size=500, learning_rate=3e-3)
+    y[:, 1] = np.where(rng.random(2000) < 0.7, 1.0, upper)
+    section = ImitationSection(teacher="shortest", loss=loss, shortfall_weight=weight, epochs=60, batch_size=500,
+                               learning_rate=3e-3)  # fmt: skip
     optim = th.optim.Adam(model.policy.parameters(), lr=section.learning_rate)
     _regress(model.policy, optim, x, y, section, rng)
     with th.no_grad():
         across = float(policy_mean(model.policy, th.as_tensor(x[:1]))[0, 1])
-    assert pushes[0] < across < pushes[1], (loss, across)
+    assert pushes[0] < across < pushes[1], (loss, weight, across)
 
 
 def test_the_rollout_disturbance_has_its_spread_and_correlation_time():
@@ -294,3 +302,21 @@ def test_the_ablation_lets_the_rays_pass_parked_agents(monkeypatch):
     hidden = trained.load(f"{MODELS / 'mix_dagger'}#blank=parked+history")
     assert not hidden.actor.config.parked and hidden.actor.blank == ("history",)
     assert hidden.actor.config.n_rays == seeing.n_rays
+
+
+def test_the_copycat_probe_shows_the_shipped_student_repeating_its_last_push(capsys):
+    """At the start of a held-out trap episode the student's history is empty and it pushes much less than its
+    teacher; shown the history the teacher's own pushes would have made, it pushes nearly as hard."""
+    from training import copycat
+
+    rows = copycat.probe(str(MODELS / "mix_dagger"), "trap_u", 24, [0])
+    at = {r["probe"]: r for r in rows}
+    assert set(at) == set(copycat.PROBES) and at["actual"]["labels"] >= 5
+    assert at["actual"]["push_ratio"] < 0.6 < at["both"]["push_ratio"], at
+    assert at["both"]["rmse"] < 0.6 * at["actual"]["rmse"], at
+    with pytest.raises(SystemExit, match="one suite row"):
+        copycat.main(["--policy", str(MODELS / "mix_dagger"), "--row", "trap_*"])
+    with pytest.raises(SystemExit, match="--steps"):
+        copycat.main(["--policy", str(MODELS / "mix_dagger"), "--steps", "a,b"])
+    with pytest.raises(SystemExit, match="residual observer"):
+        copycat.main(["--policy", str(MODELS / "cup3d_dagger"), "--row", "trap_u", "--episodes", "2"])

@@ -72,6 +72,11 @@ class ImitationSection:
     #: history can learn to repeat its last push (the teacher's pushes change slowly); under the disturbance the
     #: past displacement no longer tells the present label, so the student must read it from the world.
     action_noise: float = 0.0
+    #: Weight (>= 1) of the squared shortfall of the student's push along its label's direction, over the
+    #: squared error's 1: an expectile, not a mean, of the labels' push. Where the student cannot tell whether the
+    #: teacher sidesteps now, a push too weak lets the field carry the agent into the trap, while one too strong
+    #: costs a detour; 1: plain squared error.
+    shortfall_weight: float = 1.0
     #: Correlation time of that disturbance, steps (an Ornstein-Uhlenbeck process sampled every step).
     noise_steps: int = 10
 
@@ -83,6 +88,8 @@ class ImitationSection:
         require_int("imitation.value_rounds", self.value_rounds, minimum=0)
         require_int("imitation.replan_every", self.replan_every, minimum=0)
         require_positive("imitation.action_noise", self.action_noise, allow_zero=True)
+        if not (isinstance(self.shortfall_weight, int | float) and self.shortfall_weight >= 1):
+            raise ValueError(f"imitation.shortfall_weight must be a number >= 1, got {self.shortfall_weight!r}")
         require_int("imitation.noise_steps", self.noise_steps)
         require_positive("imitation.learning_rate", self.learning_rate)
         if not 0 < self.final_lr_fraction <= 1:
@@ -279,6 +286,12 @@ def _regress(policy: Any, optim: Any, x: NDArray[np.float32], y: NDArray[np.floa
             batch = order[start : start + cfg.batch_size]
             err = policy_mean(policy, xt[batch]) - yt[batch]
             loss = th.mean(err * err) if cfg.loss == "mse" else th.mean(th.abs(err))
+            if cfg.shortfall_weight != 1.0:
+                y = yt[batch]
+                norm = th.linalg.norm(y, dim=-1, keepdim=True)
+                # How far the push falls short of the label along the label (0 for a zero label).
+                short = th.relu(-th.sum(err * y / norm.clamp_min(1e-6), dim=-1))
+                loss = loss + (cfg.shortfall_weight - 1.0) * th.mean(short * short) * err.shape[-1] ** -1
             optim.zero_grad()
             loss.backward()
             optim.step()

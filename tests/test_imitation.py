@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 
@@ -80,6 +81,17 @@ def test_imitation_config_is_checked_and_named():
     configs = cli.Path(cli.__file__).parent / "configs"
     assert train_config.load_config(configs / "mix_dagger.toml").imitation.replan_every == 0
     assert train_config.load_config(configs / "mix_dagger_parked.toml").imitation.replan_every == 10
+    # The variants of the README's "Why the student pushes too weakly": each changes one thing of mix_dagger.toml.
+    shipped = train_config.load_config(configs / "mix_dagger.toml")
+    assert shipped.imitation.shortfall_weight == 1.0 and shipped.imitation.loss == "mse"
+    variants = {"shortfall": {"shortfall_weight": 9.0}, "l1": {"loss": "l1"},
+                "noise": {"action_noise": 0.25, "noise_steps": 10}}  # fmt: skip
+    for name, changed in variants.items():
+        variant = train_config.load_config(configs / f"mix_dagger_{name}.toml")
+        assert variant.imitation == dataclasses.replace(shipped.imitation, **changed), name
+        assert variant.env == shipped.env, name
+    novel = train_config.load_config(configs / "mix_dagger_novel.toml")
+    assert novel.env.observer == {**shipped.env.observer, "velocity": False}
     with pytest.raises(ValueError, match="imitation.iterations"):
         train_config.config_from_mapping({"imitation": {"teacher": "shortest", "iterations": 0}})
     with pytest.raises(ValueError, match="total_steps = 0 trains nothing"):

@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from swarm_env.sim import SwarmSim
+from training.observation import VELOCITY_COLUMNS
 from training.policy import load
 from training.shortest_path import ShortestPathFollower
 from training.suite_rows import select_rows
@@ -30,7 +31,8 @@ STRONG = 1.0
 PROBES = ("actual", "velocity", "history", "both")
 
 
-def _world(row_name: str, episodes: int) -> tuple[Any, SwarmSim]:
+def _world(row_name: str, episodes: int) -> SwarmSim:
+    """The first ``episodes`` worlds of the 2-D suite row ``row_name``, reset."""
     rows = select_rows([row_name])
     if len(rows) != 1:
         raise ValueError(f"--row must name one suite row, got {row_name!r} ({len(rows)} rows match)")
@@ -40,7 +42,7 @@ def _world(row_name: str, episodes: int) -> tuple[Any, SwarmSim]:
         raise ValueError(f"--row {row_name!r} is {cfg.dim}-D; the residual observer is 2-D only")
     sim = SwarmSim(cfg, episodes, sampler=sampler)
     sim.reset(row.seeds(episodes))
-    return row, sim
+    return sim
 
 
 def probe(policy_path: str, row_name: str, episodes: int, steps: Sequence[int]) -> list[dict[str, Any]]:
@@ -49,7 +51,7 @@ def probe(policy_path: str, row_name: str, episodes: int, steps: Sequence[int]) 
     actor = getattr(policy, "actor", None)
     if actor is None:
         raise ValueError(f"{policy_path}: not a model trained with the residual observer")
-    row, sim = _world(row_name, episodes)
+    sim = _world(row_name, episodes)
     actor.reset_sim(sim)
     teacher = ShortestPathFollower(replan_every=0)
     teacher.reset_sim(sim)
@@ -62,17 +64,17 @@ def probe(policy_path: str, row_name: str, episodes: int, steps: Sequence[int]) 
         if step in steps:
             goal_label = actor.observer.to_goal_frame(sim, label).reshape(-1, 2)
             # What velocity and displacements would show after moving with the field plus the label.
-            moved = (np.clip(feats[:, 2:4], -1.0, 1.0) * cap + goal_label) / cap
+            moved = (feats[:, 2:4] * cap + goal_label) / cap  # the field block: F / speed_cap, clipped
             variants = {"actual": feats}
             if cfg.velocity:
                 variants["velocity"] = feats.copy()
-                variants["velocity"][:, 5:7] = moved
+                variants["velocity"][:, VELOCITY_COLUMNS] = moved
             if history is not None:
                 variants["history"] = feats.copy()
                 variants["history"][:, history.start : history.stop - 1] = np.tile(moved, len(cfg.lags))
             if cfg.velocity and history is not None:
                 variants["both"] = variants["history"].copy()
-                variants["both"][:, 5:7] = moved
+                variants["both"][:, VELOCITY_COLUMNS] = moved
             norm = np.linalg.norm(goal_label, axis=-1)
             strong = (norm > STRONG) & ~sim.arrived.reshape(-1)
             for name, f in variants.items():
@@ -96,7 +98,7 @@ def gained_success(policy_path: str, row_name: str, episodes: int, gain: float) 
     """Success rate on the row's first ``episodes`` seeds with the policy's pushes scaled by ``gain``."""
     policy = load(policy_path)
     actor = policy.actor
-    row, sim = _world(row_name, episodes)
+    sim = _world(row_name, episodes)
     actor.reset_sim(sim)
     u_max = sim.config.u_max
     for _ in range(sim.config.horizon):

@@ -65,20 +65,21 @@ class ImitationSection:
     value_rounds: int = 2
     #: ``mse`` fits the labels' conditional mean, ``l1`` their median (per action component). Where the student
     #: cannot tell two labels apart (which side of a trap, sidestep now or later), the mean is a weaker push than
-    #: either, and the field then carries the agent in; the median keeps the push of the majority.
+    #: either, and the field then carries the agent in; the median keeps the push of the majority (measured no
+    #: better: README, "Why the student pushes too weakly").
     loss: str = "mse"
     #: Spread of a slowly varying disturbance added to every executed action during the rollouts (the labels stay
     #: the teacher's), as a fraction of the action bound; 0: none. A student that sees its own displacement
     #: history can learn to repeat its last push (the teacher's pushes change slowly); under the disturbance the
     #: past displacement no longer tells the present label, so the student must read it from the world.
     action_noise: float = 0.0
+    #: Correlation time of that disturbance, steps (an Ornstein-Uhlenbeck process sampled every step).
+    noise_steps: int = 10
     #: Weight (>= 1) of the squared shortfall of the student's push along its label's direction, over the
     #: squared error's 1: an expectile, not a mean, of the labels' push. Where the student cannot tell whether the
     #: teacher sidesteps now, a push too weak lets the field carry the agent into the trap, while one too strong
     #: costs a detour; 1: plain squared error.
     shortfall_weight: float = 1.0
-    #: Correlation time of that disturbance, steps (an Ornstein-Uhlenbeck process sampled every step).
-    noise_steps: int = 10
 
     def __post_init__(self) -> None:
         require_choice("imitation.teacher", self.teacher, TEACHERS)
@@ -289,9 +290,10 @@ def _regress(policy: Any, optim: Any, x: NDArray[np.float32], y: NDArray[np.floa
             if cfg.shortfall_weight != 1.0:
                 y = yt[batch]
                 norm = th.linalg.norm(y, dim=-1, keepdim=True)
-                # How far the push falls short of the label along the label (0 for a zero label).
+                # How far the push falls short of the label along the label (0 for a zero label); over the action's
+                # components like the squared error's mean.
                 short = th.relu(-th.sum(err * y / norm.clamp_min(1e-6), dim=-1))
-                loss = loss + (cfg.shortfall_weight - 1.0) * th.mean(short * short) * err.shape[-1] ** -1
+                loss = loss + (cfg.shortfall_weight - 1.0) * th.mean(short * short) / err.shape[-1]
             optim.zero_grad()
             loss.backward()
             optim.step()

@@ -44,6 +44,8 @@ Array = NDArray[np.float64]
 _TRACE_STEPS = 12
 #: The parked agents a range scan looks at: the nearest eight.
 _PARKED_SEEN = 8
+#: Columns of the velocity block, where it is on: after the goal (2) and field (3) blocks.
+VELOCITY_COLUMNS = slice(5, 7)
 
 
 @dataclass(frozen=True)
@@ -91,7 +93,7 @@ class ObserverConfig:
     @property
     def _base(self) -> int:
         """Width of the blocks always on: goal, field, and velocity where it is on."""
-        return 7 if self.velocity else 5
+        return VELOCITY_COLUMNS.stop if self.velocity else VELOCITY_COLUMNS.start
 
     def blocks(self) -> dict[str, slice]:
         """Column ranges of the optional blocks (``rays``, ``history``, ``neighbors``, ``heading``) that are on."""

@@ -326,6 +326,13 @@ def test_the_copycat_probe_shows_the_shipped_student_repeating_its_last_push(cap
     assert set(at) == set(copycat.PROBES) and at["actual"]["labels"] >= 5
     assert at["actual"]["push_ratio"] < 0.6 < at["both"]["push_ratio"], at
     assert at["both"]["rmse"] < 0.6 * at["actual"]["rmse"], at
+    # Pushes times 1 are the policy itself: the suite's own rollout of it gives the same success.
+    from training import suite
+
+    row = suite.select_rows(["trap_u"])[0]
+    cfg, sampler = row.build()
+    plain = suite.rollout(cfg, sampler, row.seeds(12), trained.load(MODELS / "mix_dagger"))["success"].mean()
+    assert copycat.gained_success(str(MODELS / "mix_dagger"), "trap_u", 12, 1.0) == plain
     with pytest.raises(SystemExit, match="one suite row"):
         copycat.main(["--policy", str(MODELS / "mix_dagger"), "--row", "trap_*"])
     with pytest.raises(SystemExit, match="--steps"):

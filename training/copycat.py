@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from swarm_env.sim import SwarmSim
+from training.evaluation import rollout
 from training.observation import VELOCITY_COLUMNS
 from training.policy import load
 from training.shortest_path import ShortestPathFollower
@@ -31,27 +32,31 @@ STRONG = 1.0
 PROBES = ("actual", "velocity", "history", "both")
 
 
-def _world(row_name: str, episodes: int) -> SwarmSim:
-    """The first ``episodes`` worlds of the 2-D suite row ``row_name``, reset."""
+def _actor(policy_path: str) -> Any:
+    """The ``training.policy.SimActor`` of a model trained with the residual observer."""
+    actor = getattr(load(policy_path), "actor", None)
+    if actor is None:
+        raise ValueError(f"{policy_path}: not a model trained with the residual observer")
+    return actor
+
+
+def _row(row_name: str, episodes: int) -> tuple[Any, Any, list[int]]:
+    """Config, layout sampler and the first ``episodes`` seeds of the 2-D suite row ``row_name``."""
     rows = select_rows([row_name])
     if len(rows) != 1:
         raise ValueError(f"--row must name one suite row, got {row_name!r} ({len(rows)} rows match)")
-    row = rows[0]
-    cfg, sampler = row.build()
+    cfg, sampler = rows[0].build()
     if cfg.dim != 2:
         raise ValueError(f"--row {row_name!r} is {cfg.dim}-D; the residual observer is 2-D only")
-    sim = SwarmSim(cfg, episodes, sampler=sampler)
-    sim.reset(row.seeds(episodes))
-    return sim
+    return cfg, sampler, list(rows[0].seeds(episodes))
 
 
 def probe(policy_path: str, row_name: str, episodes: int, steps: Sequence[int]) -> list[dict[str, Any]]:
     """Per probed step and probe: the policy's push over the label's (median) and the RMS error, m/s."""
-    policy = load(policy_path)
-    actor = getattr(policy, "actor", None)
-    if actor is None:
-        raise ValueError(f"{policy_path}: not a model trained with the residual observer")
-    sim = _world(row_name, episodes)
+    actor = _actor(policy_path)
+    scenario, sampler, seeds = _row(row_name, episodes)
+    sim = SwarmSim(scenario, len(seeds), sampler=sampler)
+    sim.reset(seeds)
     actor.reset_sim(sim)
     teacher = ShortestPathFollower(replan_every=0)
     teacher.reset_sim(sim)
@@ -78,8 +83,7 @@ def probe(policy_path: str, row_name: str, episodes: int, steps: Sequence[int]) 
             norm = np.linalg.norm(goal_label, axis=-1)
             strong = (norm > STRONG) & ~sim.arrived.reshape(-1)
             for name, f in variants.items():
-                a, _ = actor.model.predict(f, deterministic=True)
-                a = np.asarray(a, float)
+                a = _act(actor, f)
                 ratio = np.linalg.norm(a, axis=-1)[strong] / norm[strong]
                 rmse = np.sqrt(np.mean(np.sum((a - goal_label)[strong] ** 2, axis=-1))) if strong.any() else np.nan
                 out.append({"step": step, "probe": name, "labels": int(strong.sum()),
@@ -94,19 +98,24 @@ def _act(actor: Any, feats: np.ndarray) -> np.ndarray:
     return np.asarray(a, float).reshape(-1, 2)
 
 
+class ScaledActor:
+    """A residual-observer actor with its pushes scaled by ``gain`` (a ``baselines.policies.SimPolicy``)."""
+
+    def __init__(self, actor: Any, gain: float) -> None:
+        self.actor, self.gain = actor, float(gain)
+
+    def reset_sim(self, sim: SwarmSim) -> None:
+        self.actor.reset_sim(sim)
+
+    def act_sim(self, sim: SwarmSim) -> np.ndarray:
+        a = self.gain * _act(self.actor, self.actor.features(sim)).reshape(sim.B, sim.N, 2)
+        return self.actor.observer.to_world(sim, a)
+
+
 def gained_success(policy_path: str, row_name: str, episodes: int, gain: float) -> float:
     """Success rate on the row's first ``episodes`` seeds with the policy's pushes scaled by ``gain``."""
-    policy = load(policy_path)
-    actor = policy.actor
-    sim = _world(row_name, episodes)
-    actor.reset_sim(sim)
-    u_max = sim.config.u_max
-    for _ in range(sim.config.horizon):
-        u = actor.observer.to_world(sim, gain * _act(actor, actor.features(sim)).reshape(sim.B, sim.N, 2))
-        sim.step(np.clip(u, -u_max, u_max))
-        if sim.arrived.all():
-            break
-    return float(sim.arrived.all(axis=1).mean())
+    cfg, sampler, seeds = _row(row_name, episodes)
+    return float(rollout(cfg, seeds, ScaledActor(_actor(policy_path), gain), sampler)["success"].mean())
 
 
 def _numbers(text: str, kind: type, flag: str) -> list[Any]:

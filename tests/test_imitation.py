@@ -42,6 +42,12 @@ def test_teacher_labels_turn_back_into_the_followers_residual():
     assert inside.any() and np.abs(u).max() > 0.1
     back = env.observer.to_world(env.sim, labels)
     np.testing.assert_allclose(back[inside], u[inside], atol=1e-5)
+    # The force beside the labels is in their frame: its length is the field's, its goal-ward part F . g.
+    force = teacher.forces().reshape(env.B, env.N, 2).astype(float)
+    np.testing.assert_allclose(np.linalg.norm(force, axis=-1), np.linalg.norm(env.sim.force, axis=-1), rtol=1e-5)
+    to_goal = env.sim.goal - env.sim.pos
+    to_goal /= np.linalg.norm(to_goal, axis=-1, keepdims=True)
+    np.testing.assert_allclose(force[..., 0], np.sum(env.sim.force * to_goal, axis=-1), rtol=1e-4, atol=1e-5)
     teacher.close()
     assert env.reset_hooks == []
 
@@ -75,6 +81,8 @@ def test_imitation_config_is_checked_and_named():
         ImitationSection(teacher="shortest", action_noise=-0.1)
     with pytest.raises(ValueError, match="imitation.shortfall_weight.*0.5"):
         ImitationSection(teacher="shortest", shortfall_weight=0.5)
+    with pytest.raises(ValueError, match="imitation.shortfall_axis.*'side'"):
+        ImitationSection(teacher="shortest", shortfall_axis="side")
     with pytest.raises(ValueError, match="imitation.noise_steps"):
         ImitationSection(teacher="shortest", noise_steps=0)
     # The shipped config keeps the teacher its model learned from; the third version's replans.
@@ -85,7 +93,8 @@ def test_imitation_config_is_checked_and_named():
     shipped = train_config.load_config(configs / "mix_dagger.toml")
     assert shipped.imitation.shortfall_weight == 1.0 and shipped.imitation.loss == "mse"
     variants = {"shortfall": {"shortfall_weight": 9.0}, "l1": {"loss": "l1"},
-                "noise": {"action_noise": 0.25, "noise_steps": 10}}  # fmt: skip
+                "noise": {"action_noise": 0.25, "noise_steps": 10},
+                "travel": {"shortfall_weight": 9.0, "shortfall_axis": "travel"}}  # fmt: skip
     for name, changed in variants.items():
         variant = train_config.load_config(configs / f"mix_dagger_{name}.toml")
         assert variant.imitation == dataclasses.replace(shipped.imitation, **changed), name
@@ -236,6 +245,38 @@ def test_the_student_fits_the_mean_the_median_or_an_expectile_of_its_labels(loss
     with th.no_grad():
         across = float(policy_mean(model.policy, th.as_tensor(x[:1]))[0, 1])
     assert pushes[0] < across < pushes[1], (loss, weight, across)
+
+
+@pytest.mark.parametrize(("weight", "axis", "along"), [(1.0, "label", (-0.85, -0.75)), (9.0, "label", (-2.0, -1.5)),
+                                                     (9.0, "travel", (0.0, 1.0))])  # fmt: skip
+def test_a_shortfall_along_the_teachers_travel_does_not_brake_where_its_labels_split(weight, axis, along):
+    """The field pushes 1 m/s along the goal; the labels brake 0.8 and sidestep 1 m/s to the left or to the right,
+    half each. The squared error fits the shared braking, -0.8, and no side. Along the labels the shortfall adds up
+    their braking: the fit brakes harder than any label, and with the field's 1 m/s the agent stalls. Along the
+    teacher's travel (force plus label, ahead on both sides) it adds up their progress: the fit brakes less."""
+    import torch as th
+    from stable_baselines3 import PPO
+
+    from training.imitation import _regress, policy_mean
+
+    th.manual_seed(0)
+    cfg, sampler = families.make_family("trap_U")
+    env = SwarmVecEnv(cfg, 1, sampler=sampler, observer=ObserverConfig(n_rays=8))
+    model = PPO("MlpPolicy", env, policy_kwargs={"net_arch": [16]}, seed=0, device="cpu")
+    rng = np.random.default_rng(0)
+    x = np.tile(env.reset()[:1], (2000, 1))
+    y = np.stack([np.full(2000, -0.8), np.where(rng.random(2000) < 0.5, 1.0, -1.0)], axis=1).astype(np.float32)
+    force = np.tile(np.float32([1.0, 0.0]), (2000, 1))
+    section = ImitationSection(teacher="shortest", shortfall_weight=weight, shortfall_axis=axis, epochs=60,
+                               batch_size=500, learning_rate=3e-3)  # fmt: skip
+    optim = th.optim.Adam(model.policy.parameters(), lr=section.learning_rate)
+    _regress(model.policy, optim, x, y, section, rng, force)
+    with th.no_grad():
+        push = policy_mean(model.policy, th.as_tensor(x[:1]))[0].numpy()
+    assert along[0] < push[0] < along[1] and abs(push[1]) < 0.05, (weight, axis, push)
+    if axis == "travel":
+        with pytest.raises(ValueError, match="travel.*force"):
+            _regress(model.policy, optim, x, y, section, rng)
 
 
 def test_the_rollout_disturbance_has_its_spread_and_correlation_time():

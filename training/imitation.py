@@ -36,6 +36,8 @@ log = logging.getLogger("training.train")
 TEACHERS = ("", "shortest")
 #: Regression losses of the student's mean on the teacher's labels.
 LOSSES = ("mse", "l1")
+#: Along what the shortfall is measured: the teacher's label, or its direction of travel (field + label).
+SHORTFALL_AXES = ("label", "travel")
 
 
 @dataclass(frozen=True)
@@ -80,10 +82,16 @@ class ImitationSection:
     #: teacher sidesteps now, a push too weak lets the field carry the agent into the trap, while one too strong
     #: costs a detour; 1: plain squared error.
     shortfall_weight: float = 1.0
+    #: ``label``: the shortfall along the label itself. ``travel``: along the direction the teacher moves, the
+    #: field's force plus its label; the student's drift (force plus push) must not fall short of the teacher's
+    #: there. Where the labels split between two sides of an obstacle, the label axis adds up the braking both
+    #: share and the student stalls in front of it; the travel axis adds up the progress both make instead.
+    shortfall_axis: str = "label"
 
     def __post_init__(self) -> None:
         require_choice("imitation.teacher", self.teacher, TEACHERS)
         require_choice("imitation.loss", self.loss, LOSSES)
+        require_choice("imitation.shortfall_axis", self.shortfall_axis, SHORTFALL_AXES)
         for name in ("iterations", "steps_per_iteration", "epochs", "batch_size", "max_samples"):
             require_int(f"imitation.{name}", getattr(self, name))
         require_int("imitation.value_rounds", self.value_rounds, minimum=0)
@@ -128,6 +136,14 @@ class Teacher:
         bound = float(self.env.action_space.high[0])
         return np.clip(a, -bound, bound).reshape(-1, sim.dim).astype(np.float32)
 
+    def forces(self) -> NDArray[np.float32]:
+        """The field's force on every slot ``(B N, dim)``, m/s, in the frame of ``labels``."""
+        sim = self.env.sim
+        f = sim.force
+        if self.env.observer is not None:
+            f = self.env.observer.to_goal_frame(sim, f)
+        return np.asarray(f).reshape(-1, sim.dim).astype(np.float32)
+
     def close(self) -> None:
         self.env.reset_hooks.remove(self.hook)
 
@@ -162,6 +178,9 @@ def imitate(model: Any, venv: Any, cfg: ImitationSection, seed: int) -> list[dic
     bound = float(venv.action_space.high[0])
     data_x = np.zeros((cfg.max_samples, obs.shape[1]), np.float32)
     data_y = np.zeros((cfg.max_samples, int(venv.action_space.shape[0])), np.float32)
+    # The field's force beside each label, for a shortfall along the teacher's travel.
+    travel = cfg.shortfall_weight != 1.0 and cfg.shortfall_axis == "travel"
+    data_f = np.zeros_like(data_y) if travel else None
     filled, head = 0, 0
     keep = float(np.exp(-1.0 / cfg.noise_steps))  # the disturbance's step-to-step correlation
     # Drawn only when on, so that a run without it keeps the random stream (and the weights) of earlier versions.
@@ -186,6 +205,8 @@ def imitate(model: Any, venv: Any, cfg: ImitationSection, seed: int) -> list[dic
                 n = int(moving.sum())
                 idx = (head + np.arange(n)) % cfg.max_samples
                 data_x[idx], data_y[idx] = obs[moving], labels[moving]
+                if data_f is not None:
+                    data_f[idx] = np.concatenate([t.forces() for t in teachers])[moving]
                 head, filled = (head + n) % cfg.max_samples, min(filled + n, cfg.max_samples)
                 obs, _, _, infos = venv.step(actions)
                 for info in infos:
@@ -198,7 +219,8 @@ def imitate(model: Any, venv: Any, cfg: ImitationSection, seed: int) -> list[dic
             fraction = 1.0 - (1.0 - cfg.final_lr_fraction) * it / max(cfg.iterations - 1, 1)
             for group in optim.param_groups:
                 group["lr"] = cfg.learning_rate * fraction
-            loss = _regress(policy, optim, data_x[:filled], data_y[:filled], cfg, rng)
+            force = None if data_f is None else data_f[:filled]
+            loss = _regress(policy, optim, data_x[:filled], data_y[:filled], cfg, rng, force)
             rows.append(
                 {
                     "iteration": it,
@@ -272,12 +294,18 @@ def _fit_value(model: Any, venv: Any, obs: NDArray[np.float32], cfg: ImitationSe
 
 
 def _regress(policy: Any, optim: Any, x: NDArray[np.float32], y: NDArray[np.float32], cfg: ImitationSection,
-             rng: np.random.Generator) -> float:  # fmt: skip
-    """``cfg.epochs`` passes of regression (``cfg.loss``: squared or absolute error) of the policy's mean on ``y``;
-    the last pass's mean loss."""
+             rng: np.random.Generator, force: NDArray[np.float32] | None = None) -> float:  # fmt: skip
+    """``cfg.epochs`` passes of regression (``cfg.loss``: squared or absolute error) of the policy's mean on ``y``
+    (``force``: the field's force beside each label, ``(M, dim)`` m/s, for ``shortfall_axis = "travel"``); the
+    last pass's mean loss."""
     import torch as th
 
     xt, yt = th.as_tensor(x), th.as_tensor(y)
+    axis_t = yt
+    if cfg.shortfall_weight != 1.0 and cfg.shortfall_axis == "travel":
+        if force is None or force.shape != y.shape:
+            raise ValueError("shortfall_axis = 'travel' needs the field's force beside every label")
+        axis_t = yt + th.as_tensor(force)
     policy.set_training_mode(True)
     loss_sum, count = 0.0, 0
     for _ in range(cfg.epochs):
@@ -288,11 +316,11 @@ def _regress(policy: Any, optim: Any, x: NDArray[np.float32], y: NDArray[np.floa
             err = policy_mean(policy, xt[batch]) - yt[batch]
             loss = th.mean(err * err) if cfg.loss == "mse" else th.mean(th.abs(err))
             if cfg.shortfall_weight != 1.0:
-                y = yt[batch]
-                norm = th.linalg.norm(y, dim=-1, keepdim=True)
-                # How far the push falls short of the label along the label (0 for a zero label); over the action's
+                axis = axis_t[batch]
+                norm = th.linalg.norm(axis, dim=-1, keepdim=True)
+                # How far the push falls short of the label along the axis (0 for a zero axis); over the action's
                 # components like the squared error's mean.
-                short = th.relu(-th.sum(err * y / norm.clamp_min(1e-6), dim=-1))
+                short = th.relu(-th.sum(err * axis / norm.clamp_min(1e-6), dim=-1))
                 loss = loss + (cfg.shortfall_weight - 1.0) * th.mean(short * short) / err.shape[-1]
             optim.zero_grad()
             loss.backward()

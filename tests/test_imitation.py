@@ -89,18 +89,20 @@ def test_imitation_config_is_checked_and_named():
     configs = cli.Path(cli.__file__).parent / "configs"
     assert train_config.load_config(configs / "mix_dagger.toml").imitation.replan_every == 0
     assert train_config.load_config(configs / "mix_dagger_parked.toml").imitation.replan_every == 10
-    # The variants of the README's "Why the student pushes too weakly": each changes one thing of mix_dagger.toml.
+    # The variants of the README's "Why the student pushes too weakly": each changes one thing of its base, the
+    # second version (mix_dagger_v2.toml) or the shipped third (mix_dagger.toml: v2 with the shortfall weight 9).
+    v2 = train_config.load_config(configs / "mix_dagger_v2.toml")
     shipped = train_config.load_config(configs / "mix_dagger.toml")
-    assert shipped.imitation.shortfall_weight == 1.0 and shipped.imitation.loss == "mse"
-    variants = {"shortfall": {"shortfall_weight": 9.0}, "l1": {"loss": "l1"},
-                "noise": {"action_noise": 0.25, "noise_steps": 10},
-                "travel": {"shortfall_weight": 9.0, "shortfall_axis": "travel"}}  # fmt: skip
-    for name, changed in variants.items():
-        variant = train_config.load_config(configs / f"mix_dagger_{name}.toml")
-        assert variant.imitation == dataclasses.replace(shipped.imitation, **changed), name
-        assert variant.env == shipped.env, name
+    assert v2.imitation.shortfall_weight == 1.0 and v2.imitation.loss == "mse"
+    variants = {"": (v2, {"shortfall_weight": 9.0}), "_l1": (v2, {"loss": "l1"}),
+                "_noise": (v2, {"action_noise": 0.25, "noise_steps": 10}),
+                "_travel": (shipped, {"shortfall_axis": "travel"})}  # fmt: skip
+    for name, (base, changed) in variants.items():
+        variant = train_config.load_config(configs / f"mix_dagger{name}.toml")
+        assert variant.imitation == dataclasses.replace(base.imitation, **changed), name
+        assert variant.env == base.env and variant.ppo == base.ppo and variant.train == base.train, name
     novel = train_config.load_config(configs / "mix_dagger_novel.toml")
-    assert novel.env.observer == {**shipped.env.observer, "velocity": False}
+    assert novel.env.observer == {**v2.env.observer, "velocity": False}
     with pytest.raises(ValueError, match="imitation.iterations"):
         train_config.config_from_mapping({"imitation": {"teacher": "shortest", "iterations": 0}})
     with pytest.raises(ValueError, match="total_steps = 0 trains nothing"):
@@ -357,16 +359,19 @@ def test_the_ablation_lets_the_rays_pass_parked_agents(monkeypatch):
     assert hidden.actor.config.n_rays == seeing.n_rays
 
 
-def test_the_copycat_probe_shows_the_shipped_student_repeating_its_last_push(capsys):
-    """At the start of a held-out trap episode the student's history is empty and it pushes much less than its
-    teacher; shown the history the teacher's own pushes would have made, it pushes nearly as hard."""
+def test_the_copycat_probe_shows_the_second_student_repeating_its_last_push(capsys):
+    """At the start of a held-out trap episode the second version's history is empty and it pushes much less than
+    its teacher; shown the history the teacher's own pushes would have made, it pushes nearly as hard. The shipped
+    third, which fits an expectile of the labels' push, starts with twice the push."""
     from training import copycat
 
-    rows = copycat.probe(str(MODELS / "mix_dagger"), "trap_u", 24, [0])
+    rows = copycat.probe(str(MODELS / "mix_dagger_v2"), "trap_u", 24, [0])
     at = {r["probe"]: r for r in rows}
     assert set(at) == set(copycat.PROBES) and at["actual"]["labels"] >= 5
     assert at["actual"]["push_ratio"] < 0.6 < at["both"]["push_ratio"], at
     assert at["both"]["rmse"] < 0.6 * at["actual"]["rmse"], at
+    third = {r["probe"]: r for r in copycat.probe(str(MODELS / "mix_dagger"), "trap_u", 24, [0])}
+    assert third["actual"]["push_ratio"] > 1.6 * at["actual"]["push_ratio"], (third, at)
     # Pushes times 1 are the policy itself: the suite's own rollout of it gives the same success.
     from training import suite
 

@@ -9,7 +9,7 @@ pushes harder than 1 m/s) four ways: on its real observation, and with the veloc
 replaced by what they would show had the agent moved with the field plus the teacher's label. With
 ``--gain``, it also runs the row with the policy's pushes scaled by each factor.
 
-    python -m training.copycat --policy training/models/mix_dagger --row trap_u --steps 0,10,60 --gain 1,2
+    python -m training.copycat --policy training/models/mix_dagger_v2 --row trap_u --steps 0,10,60 --gain 1,2
 """
 
 from __future__ import annotations

@@ -85,7 +85,7 @@ def test_imitation_config_is_checked_and_named():
         ImitationSection(teacher="shortest", shortfall_axis="side")
     with pytest.raises(ValueError, match="imitation.noise_steps"):
         ImitationSection(teacher="shortest", noise_steps=0)
-    # The shipped config keeps the teacher its model learned from; the third version's replans.
+    # The shipped config keeps the teacher its model learned from; the parked variant replans.
     configs = cli.Path(cli.__file__).parent / "configs"
     assert train_config.load_config(configs / "mix_dagger.toml").imitation.replan_every == 0
     assert train_config.load_config(configs / "mix_dagger_parked.toml").imitation.replan_every == 10
@@ -351,7 +351,7 @@ def test_the_ablation_lets_the_rays_pass_parked_agents(monkeypatch):
     assert not shipped.actor.config.parked  # the shipped (second) version never saw parked agents
     with pytest.raises(ValueError, match="unknown block"):
         trained.load(f"{MODELS / 'mix_dagger'}#blank=parked")
-    # A model whose rays stop at parked agents (the third version): `parked` lets them through.
+    # A model whose rays stop at parked agents (the parked variant): `parked` lets them through.
     seeing = dataclasses.replace(shipped.actor.config, parked=True)
     monkeypatch.setattr(trained, "observer_of", lambda model: seeing)
     hidden = trained.load(f"{MODELS / 'mix_dagger'}#blank=parked+history")

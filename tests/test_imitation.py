@@ -218,15 +218,9 @@ def test_recurrent_comparison_runs_both_memories_on_the_suite(tmp_path):
     assert recurrent.main(["--config", args[1], "--steps", "0", "--out", str(tmp_path)]) == 2
 
 
-@pytest.mark.parametrize(
-    ("loss", "weight", "upper", "pushes"),
-    [("mse", 1.0, -1.0, (0.2, 0.6)), ("l1", 1.0, -1.0, (0.95, 1.05)),
-     ("mse", 1.0, 0.0, (0.65, 0.75)), ("mse", 9.0, 0.0, (0.9, 1.0))],
-)  # fmt: skip
-def test_the_student_fits_the_mean_the_median_or_an_expectile_of_its_labels(loss, weight, upper, pushes):
-    """One observation labelled 1 across (70 %) or ``upper`` (30 %). Against -1 the squared error fits the mean,
-    0.4, the absolute error the median, the majority's whole push. Against no push the squared error fits 0.7,
-    and a shortfall weight w the expectile 0.7 w / (0.7 w + 0.3), 0.95 for w = 9."""
+def _fit_one_observation(section: ImitationSection, labels_of, force=None) -> np.ndarray:
+    """The push ``(2,)`` a small policy fits, by ``section``'s loss, to 2000 labels ``labels_of(rng)`` of one
+    observation (``force``: the field's force beside each label)."""
     import torch as th
     from stable_baselines3 import PPO
 
@@ -238,14 +232,31 @@ def test_the_student_fits_the_mean_the_median_or_an_expectile_of_its_labels(loss
     model = PPO("MlpPolicy", env, policy_kwargs={"net_arch": [16]}, seed=0, device="cpu")
     rng = np.random.default_rng(0)
     x = np.tile(env.reset()[:1], (2000, 1))
-    y = np.zeros((2000, 2), np.float32)
-    y[:, 1] = np.where(rng.random(2000) < 0.7, 1.0, upper)
+    y = labels_of(rng)
+    optim = th.optim.Adam(model.policy.parameters(), lr=section.learning_rate)
+    _regress(model.policy, optim, x, y, section, rng, force)
+    with th.no_grad():
+        return policy_mean(model.policy, th.as_tensor(x[:1]))[0].numpy()
+
+
+@pytest.mark.parametrize(
+    ("loss", "weight", "upper", "pushes"),
+    [("mse", 1.0, -1.0, (0.2, 0.6)), ("l1", 1.0, -1.0, (0.95, 1.05)),
+     ("mse", 1.0, 0.0, (0.65, 0.75)), ("mse", 9.0, 0.0, (0.9, 1.0))],
+)  # fmt: skip
+def test_the_student_fits_the_mean_the_median_or_an_expectile_of_its_labels(loss, weight, upper, pushes):
+    """One observation labelled 1 across (70 %) or ``upper`` (30 %). Against -1 the squared error fits the mean,
+    0.4, the absolute error the median, the majority's whole push. Against no push the squared error fits 0.7,
+    and a shortfall weight w the expectile 0.7 w / (0.7 w + 0.3), 0.95 for w = 9."""
+
+    def labels(rng):
+        y = np.zeros((2000, 2), np.float32)
+        y[:, 1] = np.where(rng.random(2000) < 0.7, 1.0, upper)
+        return y
+
     section = ImitationSection(teacher="shortest", loss=loss, shortfall_weight=weight, epochs=60, batch_size=500,
                                learning_rate=3e-3)  # fmt: skip
-    optim = th.optim.Adam(model.policy.parameters(), lr=section.learning_rate)
-    _regress(model.policy, optim, x, y, section, rng)
-    with th.no_grad():
-        across = float(policy_mean(model.policy, th.as_tensor(x[:1]))[0, 1])
+    across = float(_fit_one_observation(section, labels)[1])
     assert pushes[0] < across < pushes[1], (loss, weight, across)
 
 
@@ -256,29 +267,19 @@ def test_a_shortfall_along_the_teachers_travel_does_not_brake_where_its_labels_s
     half each. The squared error fits the shared braking, -0.8, and no side. Along the labels the shortfall adds up
     their braking: the fit brakes harder than any label, and with the field's 1 m/s the agent stalls. Along the
     teacher's travel (force plus label, ahead on both sides) it adds up their progress: the fit brakes less."""
-    import torch as th
-    from stable_baselines3 import PPO
+    from training.imitation import _regress
 
-    from training.imitation import _regress, policy_mean
+    def labels(rng):
+        return np.stack([np.full(2000, -0.8), np.where(rng.random(2000) < 0.5, 1.0, -1.0)], axis=1).astype(np.float32)
 
-    th.manual_seed(0)
-    cfg, sampler = families.make_family("trap_U")
-    env = SwarmVecEnv(cfg, 1, sampler=sampler, observer=ObserverConfig(n_rays=8))
-    model = PPO("MlpPolicy", env, policy_kwargs={"net_arch": [16]}, seed=0, device="cpu")
-    rng = np.random.default_rng(0)
-    x = np.tile(env.reset()[:1], (2000, 1))
-    y = np.stack([np.full(2000, -0.8), np.where(rng.random(2000) < 0.5, 1.0, -1.0)], axis=1).astype(np.float32)
     force = np.tile(np.float32([1.0, 0.0]), (2000, 1))
     section = ImitationSection(teacher="shortest", shortfall_weight=weight, shortfall_axis=axis, epochs=60,
                                batch_size=500, learning_rate=3e-3)  # fmt: skip
-    optim = th.optim.Adam(model.policy.parameters(), lr=section.learning_rate)
-    _regress(model.policy, optim, x, y, section, rng, force)
-    with th.no_grad():
-        push = policy_mean(model.policy, th.as_tensor(x[:1]))[0].numpy()
+    push = _fit_one_observation(section, labels, force)
     assert along[0] < push[0] < along[1] and abs(push[1]) < 0.05, (weight, axis, push)
     if axis == "travel":
         with pytest.raises(ValueError, match="travel.*force"):
-            _regress(model.policy, optim, x, y, section, rng)
+            _regress(None, None, force, force, section, np.random.default_rng(0))
 
 
 def test_the_rollout_disturbance_has_its_spread_and_correlation_time():

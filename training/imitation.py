@@ -85,8 +85,14 @@ class ImitationSection:
     #: ``label``: the shortfall along the label itself. ``travel``: along the direction the teacher moves, the
     #: field's force plus its label; the student's drift (force plus push) must not fall short of the teacher's
     #: there. Where the labels split between two sides of an obstacle, the label axis adds up the braking both
-    #: share and the student stalls in front of it; the travel axis adds up the progress both make instead.
+    #: share and the student stalls in front of it; the travel axis adds up the progress both make instead
+    #: (measured: it frees such stalls but fewer traps; README, "Why the student pushes too weakly").
     shortfall_axis: str = "label"
+
+    @property
+    def shortfall_on_travel(self) -> bool:
+        """Whether the regression needs the field's force beside each label (a shortfall along the travel)."""
+        return self.shortfall_weight != 1.0 and self.shortfall_axis == "travel"
 
     def __post_init__(self) -> None:
         require_choice("imitation.teacher", self.teacher, TEACHERS)
@@ -179,8 +185,7 @@ def imitate(model: Any, venv: Any, cfg: ImitationSection, seed: int) -> list[dic
     data_x = np.zeros((cfg.max_samples, obs.shape[1]), np.float32)
     data_y = np.zeros((cfg.max_samples, int(venv.action_space.shape[0])), np.float32)
     # The field's force beside each label, for a shortfall along the teacher's travel.
-    travel = cfg.shortfall_weight != 1.0 and cfg.shortfall_axis == "travel"
-    data_f = np.zeros_like(data_y) if travel else None
+    data_f = np.zeros_like(data_y) if cfg.shortfall_on_travel else None
     filled, head = 0, 0
     keep = float(np.exp(-1.0 / cfg.noise_steps))  # the disturbance's step-to-step correlation
     # Drawn only when on, so that a run without it keeps the random stream (and the weights) of earlier versions.
@@ -302,7 +307,7 @@ def _regress(policy: Any, optim: Any, x: NDArray[np.float32], y: NDArray[np.floa
 
     xt, yt = th.as_tensor(x), th.as_tensor(y)
     axis_t = yt
-    if cfg.shortfall_weight != 1.0 and cfg.shortfall_axis == "travel":
+    if cfg.shortfall_on_travel:
         if force is None or force.shape != y.shape:
             raise ValueError("shortfall_axis = 'travel' needs the field's force beside every label")
         axis_t = yt + th.as_tensor(force)

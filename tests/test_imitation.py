@@ -345,6 +345,40 @@ def test_shipped_imitation_models_free_held_out_traps_and_keep_easy_cases():
     assert "refused" in res["trap3d_u"]["mix_dagger"] and "refused" in res["trap_v"]["cup3d"]
 
 
+class _LastPush:
+    """A shipped actor that keeps its last push and the field's force under it, ``(B, N, 2)`` m/s each."""
+
+    def __init__(self, actor) -> None:
+        self.actor = actor
+
+    def reset_sim(self, sim) -> None:
+        self.actor.reset_sim(sim)
+
+    def act_sim(self, sim) -> np.ndarray:
+        u = self.actor.act_sim(sim)
+        self.push, self.force, self.arrived = u.copy(), sim.force.copy(), sim.arrived.copy()
+        return u
+
+
+def test_the_shipped_students_losses_where_the_field_arrives_include_stalls_against_the_field():
+    """In ``hpf_escape`` the two robots meet head on and stay; in one lost ``clutter`` episode (suite seed 97 of
+    the row) the robot stands before a circle. Each time the push cancels the field: the stall a shortfall along
+    split labels makes (README, the ``travel`` variant)."""
+    from training import suite
+    from training.evaluation import rollout
+
+    for row_name, offsets in (("scenario:hpf_escape", [0, 1]), ("clutter", [97])):
+        row = suite.select_rows([row_name])[0]
+        cfg, sampler = row.build()
+        seeds = [row.seeds(100)[o] for o in offsets]
+        last = _LastPush(trained.load(MODELS / "mix_dagger").actor)
+        assert not rollout(cfg, seeds, last, sampler)["success"].any(), row_name
+        out = ~last.arrived
+        push = np.linalg.norm(last.push[out], axis=-1)
+        drift = np.linalg.norm(last.push[out] + last.force[out], axis=-1)
+        assert push.min() > 0.5 and drift.max() < 0.05, (row_name, push, drift)
+
+
 def test_the_ablation_lets_the_rays_pass_parked_agents(monkeypatch):
     import dataclasses
 

@@ -132,23 +132,21 @@ class Teacher:
     def _update(self, worlds: NDArray[np.intp]) -> None:
         self.follower.update_maps(self.env.sim, worlds)
 
+    def _action_frame(self, v: NDArray[np.float64]) -> NDArray[np.float64]:
+        """World vectors ``(B, N, dim)`` in the policy's action frame: the goal frame with the residual observer
+        (``training.observation``), else the world's."""
+        observer = self.env.observer
+        return v if observer is None else observer.to_goal_frame(self.env.sim, v)
+
     def labels(self) -> NDArray[np.float32]:
-        """The teacher's residual of every slot ``(B N, dim)`` as the policy's action: in the goal frame with the
-        residual observer (``training.observation``), else in the world; within the action box."""
-        sim = self.env.sim
-        a = self.follower.act_sim(sim)
-        if self.env.observer is not None:
-            a = self.env.observer.to_goal_frame(sim, a)
+        """The teacher's residual of every slot ``(B N, dim)`` as the policy's action, within the action box."""
+        a = self._action_frame(self.follower.act_sim(self.env.sim))
         bound = float(self.env.action_space.high[0])
-        return np.clip(a, -bound, bound).reshape(-1, sim.dim).astype(np.float32)
+        return np.clip(a, -bound, bound).reshape(-1, self.env.sim.dim).astype(np.float32)
 
     def forces(self) -> NDArray[np.float32]:
         """The field's force on every slot ``(B N, dim)``, m/s, in the frame of ``labels``."""
-        sim = self.env.sim
-        f = sim.force
-        if self.env.observer is not None:
-            f = self.env.observer.to_goal_frame(sim, f)
-        return np.asarray(f).reshape(-1, sim.dim).astype(np.float32)
+        return np.asarray(self._action_frame(self.env.sim.force)).reshape(-1, self.env.sim.dim).astype(np.float32)
 
     def close(self) -> None:
         self.env.reset_hooks.remove(self.hook)

@@ -96,7 +96,8 @@ def test_imitation_config_is_checked_and_named():
     assert v2.imitation.shortfall_weight == 1.0 and v2.imitation.loss == "mse"
     variants = {"": (v2, {"shortfall_weight": 9.0}), "_l1": (v2, {"loss": "l1"}),
                 "_noise": (v2, {"action_noise": 0.25, "noise_steps": 10}),
-                "_travel": (shipped, {"shortfall_axis": "travel"})}  # fmt: skip
+                "_travel": (shipped, {"shortfall_axis": "travel"}), "_it16": (shipped, {"iterations": 16})}  # fmt: skip
+    variants["_stall"] = (train_config.load_config(configs / "mix_dagger_it16.toml"), {"stall_weight": 4.0})
     for name, (base, changed) in variants.items():
         variant = train_config.load_config(configs / f"mix_dagger{name}.toml")
         assert variant.imitation == dataclasses.replace(base.imitation, **changed), name
@@ -218,9 +219,9 @@ def test_recurrent_comparison_runs_both_memories_on_the_suite(tmp_path):
     assert recurrent.main(["--config", args[1], "--steps", "0", "--out", str(tmp_path)]) == 2
 
 
-def _fit_one_observation(section: ImitationSection, labels_of, force=None) -> np.ndarray:
+def _fit_one_observation(section: ImitationSection, labels_of, force=None, weight=None) -> np.ndarray:
     """The push ``(2,)`` a small policy fits, by ``section``'s loss, to 2000 labels ``labels_of(rng)`` of one
-    observation (``force``: the field's force beside each label)."""
+    observation (``force``: the field's force beside each label; ``weight``: each label's weight)."""
     import torch as th
     from stable_baselines3 import PPO
 
@@ -234,9 +235,56 @@ def _fit_one_observation(section: ImitationSection, labels_of, force=None) -> np
     x = np.tile(env.reset()[:1], (2000, 1))
     y = labels_of(rng)
     optim = th.optim.Adam(model.policy.parameters(), lr=section.learning_rate)
-    _regress(model.policy, optim, x, y, section, rng, force)
+    _regress(model.policy, optim, x, y, section, rng, force, None if weight is None else weight(y))
     with th.no_grad():
         return policy_mean(model.policy, th.as_tensor(x[:1]))[0].numpy()
+
+
+def test_weighted_labels_pull_the_fit_toward_them_and_weights_of_one_change_nothing():
+    """One observation labelled 1 across (30 %) or -1 (70 %): the squared error fits the mean, -0.4; the labels of
+    1 weighing 4 times pull it to the weighted mean (4 0.3 - 0.7) / (4 0.3 + 0.7) = 0.26. Weights of one fit what
+    no weights fit, to float rounding."""
+
+    def labels(rng):
+        y = np.zeros((2000, 2), np.float32)
+        y[:, 1] = np.where(rng.random(2000) < 0.3, 1.0, -1.0)
+        return y
+
+    section = ImitationSection(teacher="shortest", epochs=60, batch_size=500, learning_rate=3e-3)
+    plain = _fit_one_observation(section, labels)
+    ones = _fit_one_observation(section, labels, weight=lambda y: np.ones(len(y), np.float32))
+    heavy = _fit_one_observation(section, labels, weight=lambda y: np.where(y[:, 1] > 0, 4.0, 1.0).astype(np.float32))
+    assert -0.45 < plain[1] < -0.35, plain
+    np.testing.assert_allclose(ones, plain, atol=1e-4)
+    assert 0.2 < heavy[1] < 0.32, heavy
+    with pytest.raises(ValueError, match=r"one per label, shape \(2000,\)"):
+        _fit_one_observation(section, labels, weight=lambda y: np.ones(10, np.float32))
+
+
+def test_the_observer_tells_a_stall_from_its_history():
+    """An agent that moved less than the distance over the observer's longest lag is stalled; one moving, or one
+    whose world's history is shorter than that lag, is not."""
+    from types import SimpleNamespace
+
+    observer = ResidualObserver(ObserverConfig(n_rays=8, lags=(2, 4)), n_worlds=2, n_agents=2)
+    sim = SimpleNamespace(dim=2, B=2, pos=np.zeros((2, 2, 2)), config=SimpleNamespace(name="test"))
+    observer.reset(sim)
+    for step in range(4):
+        assert not observer.stalled(sim, 0.5).any(), step
+        sim.pos = sim.pos + np.array([[[0.1, 0.0], [0.0, 0.0]], [[0.0, 1.0], [0.0, 0.05]]])
+        observer.push(sim)
+    # Over the 4 steps: 0.4 m, none, 4 m and 0.2 m.
+    assert observer.stalled(sim, 0.5).tolist() == [[True, True], [False, True]]
+    assert observer.stalled(sim, 0.3).tolist() == [[False, True], [False, True]]
+    observer.reset(sim, np.array([1]))  # world 1 starts again: no history yet
+    assert observer.stalled(sim, 0.5).tolist() == [[True, True], [False, False]]
+    cfg, sampler = families.make_family("trap_U")
+    with pytest.raises(ValueError, match="stall_weight needs the residual observer"):
+        Teacher(SwarmVecEnv(cfg, 1, sampler=sampler), 0.4).stalled(0.5)
+    with pytest.raises(ValueError, match="imitation.stall_weight.*0.5"):
+        ImitationSection(teacher="shortest", stall_weight=0.5)
+    with pytest.raises(ValueError, match="imitation.stall_distance"):
+        ImitationSection(teacher="shortest", stall_distance=0.0)
 
 
 @pytest.mark.parametrize(

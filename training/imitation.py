@@ -88,6 +88,12 @@ class ImitationSection:
     #: share and the student stalls in front of it; the travel axis adds up the progress both make instead
     #: (measured: it frees such stalls but fewer traps; README, "Why the student pushes too weakly").
     shortfall_axis: str = "label"
+    #: Weight (>= 1) of the labels of agents that moved less than ``stall_distance`` m over the observer's longest
+    #: lag, over the others' 1, in the whole loss. Where the field works, the student's failures are stalls in
+    #: which its push holds the agent against the field; the labels there (how to leave) are a small share of
+    #: the data. Needs the residual observer (its history tells the stall); 1: every label alike.
+    stall_weight: float = 1.0
+    stall_distance: float = 0.5
 
     @property
     def shortfall_on_travel(self) -> bool:
@@ -103,8 +109,11 @@ class ImitationSection:
         require_int("imitation.value_rounds", self.value_rounds, minimum=0)
         require_int("imitation.replan_every", self.replan_every, minimum=0)
         require_positive("imitation.action_noise", self.action_noise, allow_zero=True)
-        if not (isinstance(self.shortfall_weight, int | float) and self.shortfall_weight >= 1):
-            raise ValueError(f"imitation.shortfall_weight must be a number >= 1, got {self.shortfall_weight!r}")
+        for name in ("shortfall_weight", "stall_weight"):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and not isinstance(value, bool) and value >= 1):
+                raise ValueError(f"imitation.{name} must be a number >= 1, got {value!r}")
+        require_positive("imitation.stall_distance", self.stall_distance)
         require_int("imitation.noise_steps", self.noise_steps)
         require_positive("imitation.learning_rate", self.learning_rate)
         if not 0 < self.final_lr_fraction <= 1:
@@ -148,6 +157,13 @@ class Teacher:
         """The field's force on every slot ``(B N, dim)``, m/s, in the frame of ``labels``."""
         return np.asarray(self._action_frame(self.env.sim.force)).reshape(-1, self.env.sim.dim).astype(np.float32)
 
+    def stalled(self, distance: float) -> NDArray[np.bool_]:
+        """Slots ``(B N,)`` whose agent moved less than ``distance`` m over the observer's longest lag."""
+        observer = self.env.observer
+        if observer is None:
+            raise ValueError("imitation.stall_weight needs the residual observer: its history tells a stall")
+        return observer.stalled(self.env.sim, distance).reshape(-1)
+
     def close(self) -> None:
         self.env.reset_hooks.remove(self.hook)
 
@@ -184,6 +200,7 @@ def imitate(model: Any, venv: Any, cfg: ImitationSection, seed: int) -> list[dic
     data_y = np.zeros((cfg.max_samples, int(venv.action_space.shape[0])), np.float32)
     # The field's force beside each label, for a shortfall along the teacher's travel.
     data_f = np.zeros_like(data_y) if cfg.shortfall_on_travel else None
+    data_w = np.ones(cfg.max_samples, np.float32) if cfg.stall_weight != 1.0 else None
     filled, head = 0, 0
     keep = float(np.exp(-1.0 / cfg.noise_steps))  # the disturbance's step-to-step correlation
     # Drawn only when on, so that a run without it keeps the random stream (and the weights) of earlier versions.
@@ -193,7 +210,7 @@ def imitate(model: Any, venv: Any, cfg: ImitationSection, seed: int) -> list[dic
         for it in range(cfg.iterations):
             t0 = time.perf_counter()
             beta = cfg.beta_decay**it
-            successes = episodes = 0
+            successes = episodes = stalls = labelled = 0
             for _ in range(cfg.steps_per_iteration):
                 labels = np.concatenate([t.labels() for t in teachers])
                 moving = np.concatenate([~env.sim.arrived.reshape(-1) for env in envs])
@@ -206,10 +223,15 @@ def imitate(model: Any, venv: Any, cfg: ImitationSection, seed: int) -> list[dic
                     actions = actions + noise
                 actions = np.clip(actions, -bound, bound)
                 n = int(moving.sum())
+                labelled += n
                 idx = (head + np.arange(n)) % cfg.max_samples
                 data_x[idx], data_y[idx] = obs[moving], labels[moving]
                 if data_f is not None:
                     data_f[idx] = np.concatenate([t.forces() for t in teachers])[moving]
+                if data_w is not None:
+                    stalled = np.concatenate([t.stalled(cfg.stall_distance) for t in teachers])[moving]
+                    data_w[idx] = np.where(stalled, cfg.stall_weight, 1.0)
+                    stalls += int(stalled.sum())
                 head, filled = (head + n) % cfg.max_samples, min(filled + n, cfg.max_samples)
                 obs, _, _, infos = venv.step(actions)
                 for info in infos:
@@ -223,7 +245,8 @@ def imitate(model: Any, venv: Any, cfg: ImitationSection, seed: int) -> list[dic
             for group in optim.param_groups:
                 group["lr"] = cfg.learning_rate * fraction
             force = None if data_f is None else data_f[:filled]
-            loss = _regress(policy, optim, data_x[:filled], data_y[:filled], cfg, rng, force)
+            weight = None if data_w is None else data_w[:filled]
+            loss = _regress(policy, optim, data_x[:filled], data_y[:filled], cfg, rng, force, weight)
             rows.append(
                 {
                     "iteration": it,
@@ -237,6 +260,8 @@ def imitate(model: Any, venv: Any, cfg: ImitationSection, seed: int) -> list[dic
                     "fit_s": time.perf_counter() - t1,
                 }
             )
+            if data_w is not None:  # the share of this iteration's labels given the stall weight
+                rows[-1]["stalled"] = stalls / max(labelled, 1)
             log.info(
                 "imitation %d/%d: beta %.3f, %d episodes, success %.3f, %d labels, loss %.4f (%.0f + %.0f s)",
                 it + 1, cfg.iterations, beta, episodes, rows[-1]["success"], filled, loss,
@@ -297,13 +322,17 @@ def _fit_value(model: Any, venv: Any, obs: NDArray[np.float32], cfg: ImitationSe
 
 
 def _regress(policy: Any, optim: Any, x: NDArray[np.float32], y: NDArray[np.float32], cfg: ImitationSection,
-             rng: np.random.Generator, force: NDArray[np.float32] | None = None) -> float:  # fmt: skip
+             rng: np.random.Generator, force: NDArray[np.float32] | None = None,
+             weight: NDArray[np.float32] | None = None) -> float:  # fmt: skip
     """``cfg.epochs`` passes of regression (``cfg.loss``: squared or absolute error) of the policy's mean on ``y``
-    (``force``: the field's force beside each label, ``(M, dim)`` m/s, for ``shortfall_axis = "travel"``); the
-    last pass's mean loss."""
+    (``force``: the field's force beside each label, ``(M, dim)`` m/s, for ``shortfall_axis = "travel"``;
+    ``weight``: each label's weight ``(M,)`` in the loss, default 1); the last pass's mean loss."""
     import torch as th
 
     xt, yt = th.as_tensor(x), th.as_tensor(y)
+    wt = None if weight is None else th.as_tensor(weight)
+    if wt is not None and wt.shape != (len(x),):
+        raise ValueError(f"imitation weights must be one per label, shape ({len(x)},), got {tuple(wt.shape)}")
     axis_t = yt
     if cfg.shortfall_on_travel:
         if force is None or force.shape != y.shape:
@@ -317,14 +346,8 @@ def _regress(policy: Any, optim: Any, x: NDArray[np.float32], y: NDArray[np.floa
         for start in range(0, len(x), cfg.batch_size):
             batch = order[start : start + cfg.batch_size]
             err = policy_mean(policy, xt[batch]) - yt[batch]
-            loss = th.mean(err * err) if cfg.loss == "mse" else th.mean(th.abs(err))
-            if cfg.shortfall_weight != 1.0:
-                axis = axis_t[batch]
-                norm = th.linalg.norm(axis, dim=-1, keepdim=True)
-                # How far the push falls short of the label along the axis (0 for a zero axis); over the action's
-                # components like the squared error's mean.
-                short = th.relu(-th.sum(err * axis / norm.clamp_min(1e-6), dim=-1))
-                loss = loss + (cfg.shortfall_weight - 1.0) * th.mean(short * short) / err.shape[-1]
+            axis = axis_t[batch] if cfg.shortfall_weight != 1.0 else None
+            loss = _batch_loss(err, cfg, axis) if wt is None else th.mean(wt[batch] * _label_loss(err, cfg, axis))
             optim.zero_grad()
             loss.backward()
             optim.step()
@@ -332,3 +355,35 @@ def _regress(policy: Any, optim: Any, x: NDArray[np.float32], y: NDArray[np.floa
             count += len(batch)
     policy.set_training_mode(False)
     return loss_sum / max(count, 1)
+
+
+def _shortfall(err: Any, axis: Any) -> Any:
+    """How far each push ``(M,)`` falls short of its label along ``axis`` ``(M, dim)`` (0 for a zero axis)."""
+    import torch as th
+
+    norm = th.linalg.norm(axis, dim=-1, keepdim=True)
+    return th.relu(-th.sum(err * axis / norm.clamp_min(1e-6), dim=-1))
+
+
+def _batch_loss(err: Any, cfg: ImitationSection, axis: Any) -> Any:
+    """The batch's loss with every label weighing 1: one mean over labels and components, plus the shortfall's
+    (summed in this order, as the shipped models were fitted)."""
+    import torch as th
+
+    loss = th.mean(err * err) if cfg.loss == "mse" else th.mean(th.abs(err))
+    if axis is not None:
+        short = _shortfall(err, axis)
+        loss = loss + (cfg.shortfall_weight - 1.0) * th.mean(short * short) / err.shape[-1]
+    return loss
+
+
+def _label_loss(err: Any, cfg: ImitationSection, axis: Any) -> Any:
+    """Each label's loss ``(M,)``: its mean over the action's components plus its shortfall's share; the mean of
+    these is ``_batch_loss``."""
+    import torch as th
+
+    each = th.mean(err * err if cfg.loss == "mse" else th.abs(err), dim=-1)
+    if axis is not None:
+        short = _shortfall(err, axis)
+        each = each + (cfg.shortfall_weight - 1.0) * short * short / err.shape[-1]
+    return each

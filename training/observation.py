@@ -201,6 +201,14 @@ class ResidualObserver:
         self.hist[:, :, self.head] = sim.pos
         self.age += 1
 
+    def stalled(self, sim: SwarmSim, distance: float) -> NDArray[np.bool_]:
+        """Agents ``(B, N)`` that moved less than ``distance`` m over the longest lag, their world's history that
+        long (an agent held in place by the field, a wall or its own push)."""
+        lag = self.size - 1
+        past = self.hist[:, :, (self.head - lag) % self.size]
+        moved = np.sqrt(np.sum((sim.pos - past) ** 2, axis=-1))
+        return (moved < distance) & (self.age >= lag)[:, None]
+
     def features(self, sim: SwarmSim) -> NDArray[np.float32]:
         """Every agent's observation ``(B, N, obs_dim)`` float32."""
         cfg, c = self.config, sim.config

@@ -98,6 +98,7 @@ def test_imitation_config_is_checked_and_named():
                 "_noise": (v2, {"action_noise": 0.25, "noise_steps": 10}),
                 "_travel": (shipped, {"shortfall_axis": "travel"}), "_it16": (shipped, {"iterations": 16})}  # fmt: skip
     variants["_stall"] = (train_config.load_config(configs / "mix_dagger_it16.toml"), {"stall_weight": 4.0})
+    variants["_stall_clear"] = (train_config.load_config(configs / "mix_dagger_stall.toml"), {"stall_clear": 2.0})
     for name, (base, changed) in variants.items():
         variant = train_config.load_config(configs / f"mix_dagger{name}.toml")
         assert variant.imitation == dataclasses.replace(base.imitation, **changed), name
@@ -278,6 +279,20 @@ def test_the_observer_tells_a_stall_from_its_history():
     assert observer.stalled(sim, 0.3).tolist() == [[False, True], [False, True]]
     observer.reset(sim, np.array([1]))  # world 1 starts again: no history yet
     assert observer.stalled(sim, 0.5).tolist() == [[True, True], [False, False]]
+    # In a crowd, a stall counts only with no other agent within ``clear`` m.
+    cfg, sampler = families.make_family("swarm_own")
+    env = SwarmVecEnv(cfg, 2, sampler=sampler, observer=ObserverConfig(n_rays=8, lags=(2, 4)))
+    env.reset()
+    teacher = Teacher(env, 0.4)
+    env.observer.hist[:] = env.sim.pos[:, :, None, :]  # everyone held at the current position for the whole lag
+    env.observer.age[:] = 4
+    pos = env.sim.pos
+    gap = np.linalg.norm(pos[:, :, None] - pos[:, None], axis=-1) + np.where(np.eye(pos.shape[1]), np.inf, 0.0)
+    nearest = gap.min(axis=-1).reshape(-1)
+    assert teacher.stalled(0.5).all() and teacher.stalled(0.5, clear=1e-6).all()
+    np.testing.assert_array_equal(teacher.stalled(0.5, clear=float(np.median(nearest))), nearest >= np.median(nearest))
+    assert not teacher.stalled(0.5, clear=1e6).any()
+    teacher.close()
     cfg, sampler = families.make_family("trap_U")
     with pytest.raises(ValueError, match="stall_weight needs the residual observer"):
         Teacher(SwarmVecEnv(cfg, 1, sampler=sampler), 0.4).stalled(0.5)
@@ -285,6 +300,8 @@ def test_the_observer_tells_a_stall_from_its_history():
         ImitationSection(teacher="shortest", stall_weight=0.5)
     with pytest.raises(ValueError, match="imitation.stall_distance"):
         ImitationSection(teacher="shortest", stall_distance=0.0)
+    with pytest.raises(ValueError, match="imitation.stall_clear"):
+        ImitationSection(teacher="shortest", stall_clear=-1.0)
 
 
 @pytest.mark.parametrize(

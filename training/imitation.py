@@ -94,6 +94,9 @@ class ImitationSection:
     #: the data. Needs the residual observer (its history tells the stall); 1: every label alike.
     stall_weight: float = 1.0
     stall_distance: float = 0.5
+    #: Only stalls with no other agent within this many m weigh ``stall_weight`` (0: every stall). The teacher
+    #: leaves the agents to their repulsion, so where a crowd holds an agent its label is no way out.
+    stall_clear: float = 0.0
 
     @property
     def shortfall_on_travel(self) -> bool:
@@ -114,6 +117,7 @@ class ImitationSection:
             if not (isinstance(value, int | float) and not isinstance(value, bool) and value >= 1):
                 raise ValueError(f"imitation.{name} must be a number >= 1, got {value!r}")
         require_positive("imitation.stall_distance", self.stall_distance)
+        require_positive("imitation.stall_clear", self.stall_clear, allow_zero=True)
         require_int("imitation.noise_steps", self.noise_steps)
         require_positive("imitation.learning_rate", self.learning_rate)
         if not 0 < self.final_lr_fraction <= 1:
@@ -157,12 +161,18 @@ class Teacher:
         """The field's force on every slot ``(B N, dim)``, m/s, in the frame of ``labels``."""
         return np.asarray(self._action_frame(self.env.sim.force)).reshape(-1, self.env.sim.dim).astype(np.float32)
 
-    def stalled(self, distance: float) -> NDArray[np.bool_]:
-        """Slots ``(B N,)`` whose agent moved less than ``distance`` m over the observer's longest lag."""
-        observer = self.env.observer
+    def stalled(self, distance: float, clear: float = 0.0) -> NDArray[np.bool_]:
+        """Slots ``(B N,)`` whose agent moved less than ``distance`` m over the observer's longest lag, and (with
+        ``clear`` > 0) has no other agent within ``clear`` m."""
+        observer, sim = self.env.observer, self.env.sim
         if observer is None:
             raise ValueError("imitation.stall_weight needs the residual observer: its history tells a stall")
-        return observer.stalled(self.env.sim, distance).reshape(-1)
+        stalled = observer.stalled(sim, distance)
+        if clear > 0 and sim.N > 1:
+            gap = np.linalg.norm(sim.pos[:, :, None, :] - sim.pos[:, None, :, :], axis=-1)
+            gap[:, np.arange(sim.N), np.arange(sim.N)] = np.inf
+            stalled &= gap.min(axis=-1) >= clear
+        return stalled.reshape(-1)
 
     def close(self) -> None:
         self.env.reset_hooks.remove(self.hook)
@@ -229,7 +239,7 @@ def imitate(model: Any, venv: Any, cfg: ImitationSection, seed: int) -> list[dic
                 if data_f is not None:
                     data_f[idx] = np.concatenate([t.forces() for t in teachers])[moving]
                 if data_w is not None:
-                    stalled = np.concatenate([t.stalled(cfg.stall_distance) for t in teachers])[moving]
+                    stalled = np.concatenate([t.stalled(cfg.stall_distance, cfg.stall_clear) for t in teachers])[moving]
                     data_w[idx] = np.where(stalled, cfg.stall_weight, 1.0)
                     stalls += int(stalled.sum())
                 head, filled = (head + n) % cfg.max_samples, min(filled + n, cfg.max_samples)

@@ -99,6 +99,7 @@ def test_imitation_config_is_checked_and_named():
                 "_travel": (shipped, {"shortfall_axis": "travel"}), "_it16": (shipped, {"iterations": 16})}  # fmt: skip
     variants["_stall"] = (train_config.load_config(configs / "mix_dagger_it16.toml"), {"stall_weight": 4.0})
     variants["_stall_clear"] = (train_config.load_config(configs / "mix_dagger_stall.toml"), {"stall_clear": 2.0})
+    variants["_still"] = (variants["_stall"][0], {"still_speed": 0.1})
     for name, (base, changed) in variants.items():
         variant = train_config.load_config(configs / f"mix_dagger{name}.toml")
         assert variant.imitation == dataclasses.replace(base.imitation, **changed), name
@@ -260,6 +261,38 @@ def test_weighted_labels_pull_the_fit_toward_them_and_weights_of_one_change_noth
     assert 0.2 < heavy[1] < 0.32, heavy
     with pytest.raises(ValueError, match=r"one per label, shape \(2000,\)"):
         _fit_one_observation(section, labels, weight=lambda y: np.ones(10, np.float32))
+
+
+def _one_dagger_iteration(**changes) -> dict:
+    """The row of one teacher-only DAgger iteration (40 steps, 4 cup worlds, a small net) with ``changes``."""
+    import torch as th
+    from stable_baselines3 import PPO
+
+    from training.imitation import imitate
+
+    th.manual_seed(0)
+    cfg, sampler = families.make_family("cup")
+    env = SwarmVecEnv(cfg, 4, sampler=sampler, observer=ObserverConfig(n_rays=8, lags=(5, 10)))
+    model = PPO("MlpPolicy", env, policy_kwargs={"net_arch": [16]}, seed=0, device="cpu")
+    section = ImitationSection(teacher="shortest", iterations=1, steps_per_iteration=40, epochs=1, value_rounds=0,
+                               **changes)  # fmt: skip
+    return imitate(model, env, section, seed=0)[0]
+
+
+def test_dagger_leaves_out_the_labels_of_a_standing_teacher_and_counts_stalls():
+    """With ``still_speed``, the labels whose teacher drift (field plus label) is slower are not kept: the same
+    teacher-only rollout keeps that share fewer (the cup teacher drives at 1.5-2 m/s, so 1.9 m/s leaves some out).
+    With a stall weight, the share of stalled labels is recorded."""
+    plain = _one_dagger_iteration()
+    assert _one_dagger_iteration(still_speed=1.0)["still"] == 0.0
+    still = _one_dagger_iteration(still_speed=1.9)
+    assert "still" not in plain and "stalled" not in plain
+    assert 0.0 < still["still"] < 1.0
+    assert still["samples"] == plain["samples"] - round(still["still"] * plain["samples"])
+    stalled = _one_dagger_iteration(stall_weight=2.0)
+    assert stalled["samples"] == plain["samples"] and 0.0 <= stalled["stalled"] < 1.0
+    with pytest.raises(ValueError, match="imitation.still_speed"):
+        ImitationSection(teacher="shortest", still_speed=-0.1)
 
 
 def test_the_observer_tells_a_stall_from_its_history():

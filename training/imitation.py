@@ -97,6 +97,11 @@ class ImitationSection:
     #: Only stalls with no other agent within this many m weigh ``stall_weight`` (0: every stall). The teacher
     #: leaves the agents to their repulsion, so where a crowd holds an agent its label is no way out.
     stall_clear: float = 0.0
+    #: Labels whose teacher would stand, its drift (the field's force plus its label) slower than this many m/s,
+    #: are left out of the regression (0: none). There no control in the box moves the agent (the field is
+    #: stronger than ``u_max``): the label is the box's edge pushed against the field, and a student that copies
+    #: it holds itself in place where a way out exists.
+    still_speed: float = 0.0
 
     @property
     def shortfall_on_travel(self) -> bool:
@@ -118,6 +123,7 @@ class ImitationSection:
                 raise ValueError(f"imitation.{name} must be a number >= 1, got {value!r}")
         require_positive("imitation.stall_distance", self.stall_distance)
         require_positive("imitation.stall_clear", self.stall_clear, allow_zero=True)
+        require_positive("imitation.still_speed", self.still_speed, allow_zero=True)
         require_int("imitation.noise_steps", self.noise_steps)
         require_positive("imitation.learning_rate", self.learning_rate)
         if not 0 < self.final_lr_fraction <= 1:
@@ -220,7 +226,7 @@ def imitate(model: Any, venv: Any, cfg: ImitationSection, seed: int) -> list[dic
         for it in range(cfg.iterations):
             t0 = time.perf_counter()
             beta = cfg.beta_decay**it
-            successes = episodes = stalls = labelled = 0
+            successes = episodes = stalls = stills = labelled = 0
             for _ in range(cfg.steps_per_iteration):
                 labels = np.concatenate([t.labels() for t in teachers])
                 moving = np.concatenate([~env.sim.arrived.reshape(-1) for env in envs])
@@ -232,13 +238,18 @@ def imitate(model: Any, venv: Any, cfg: ImitationSection, seed: int) -> list[dic
                     noise = disturbance_step(noise, keep, cfg.action_noise * bound, rng)
                     actions = actions + noise
                 actions = np.clip(actions, -bound, bound)
+                labelled += int(moving.sum())
+                if cfg.still_speed > 0:  # left out: labels where the teacher itself would stand
+                    drift = labels + np.concatenate([t.forces() for t in teachers])
+                    still = moving & (np.linalg.norm(drift, axis=-1) < cfg.still_speed)
+                    stills += int(still.sum())
+                    moving = moving & ~still
                 n = int(moving.sum())
-                labelled += n
                 idx = (head + np.arange(n)) % cfg.max_samples
                 data_x[idx], data_y[idx] = obs[moving], labels[moving]
                 if data_f is not None:
                     data_f[idx] = np.concatenate([t.forces() for t in teachers])[moving]
-                if data_w is not None:
+                if cfg.stall_weight != 1.0:
                     stalled = np.concatenate([t.stalled(cfg.stall_distance, cfg.stall_clear) for t in teachers])[moving]
                     data_w[idx] = np.where(stalled, cfg.stall_weight, 1.0)
                     stalls += int(stalled.sum())
@@ -270,8 +281,10 @@ def imitate(model: Any, venv: Any, cfg: ImitationSection, seed: int) -> list[dic
                     "fit_s": time.perf_counter() - t1,
                 }
             )
-            if data_w is not None:  # the share of this iteration's labels given the stall weight
+            if cfg.stall_weight != 1.0:  # the share of this iteration's labels given the stall weight
                 rows[-1]["stalled"] = stalls / max(labelled, 1)
+            if cfg.still_speed > 0:  # the share left out, the teacher standing
+                rows[-1]["still"] = stills / max(labelled, 1)
             log.info(
                 "imitation %d/%d: beta %.3f, %d episodes, success %.3f, %d labels, loss %.4f (%.0f + %.0f s)",
                 it + 1, cfg.iterations, beta, episodes, rows[-1]["success"], filled, loss,

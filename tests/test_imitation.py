@@ -69,22 +69,17 @@ def test_teacher_maps_follow_the_worlds_that_reset():
 def test_imitation_config_is_checked_and_named():
     with pytest.raises(ValueError, match="imitation.teacher"):
         ImitationSection(teacher="oracle")
-    with pytest.raises(ValueError, match="imitation.beta_decay"):
-        ImitationSection(teacher="shortest", beta_decay=1.5)
-    with pytest.raises(ValueError, match="imitation.final_lr_fraction"):
-        ImitationSection(teacher="shortest", final_lr_fraction=0.0)
-    with pytest.raises(ValueError, match="imitation.replan_every"):
-        ImitationSection(teacher="shortest", replan_every=-1)
-    with pytest.raises(ValueError, match="imitation.loss.*'huber'"):
-        ImitationSection(teacher="shortest", loss="huber")
-    with pytest.raises(ValueError, match="imitation.action_noise.*-0.1"):
-        ImitationSection(teacher="shortest", action_noise=-0.1)
-    with pytest.raises(ValueError, match="imitation.shortfall_weight.*0.5"):
-        ImitationSection(teacher="shortest", shortfall_weight=0.5)
-    with pytest.raises(ValueError, match="imitation.shortfall_axis.*'side'"):
-        ImitationSection(teacher="shortest", shortfall_axis="side")
-    with pytest.raises(ValueError, match="imitation.noise_steps"):
-        ImitationSection(teacher="shortest", noise_steps=0)
+    bad = [({"beta_decay": 1.5}, "imitation.beta_decay"), ({"final_lr_fraction": 0.0}, "imitation.final_lr_fraction"),
+           ({"replan_every": -1}, "imitation.replan_every"), ({"loss": "huber"}, "imitation.loss.*'huber'"),
+           ({"action_noise": -0.1}, "imitation.action_noise.*-0.1"), ({"noise_steps": 0}, "imitation.noise_steps"),
+           ({"shortfall_weight": 0.5}, "imitation.shortfall_weight.*0.5"),
+           ({"shortfall_axis": "side"}, "imitation.shortfall_axis.*'side'"),
+           ({"stall_weight": 0.5}, "imitation.stall_weight.*0.5"), ({"stall_distance": 0}, "imitation.stall_distance"),
+           ({"stall_clear": -1.0}, "imitation.stall_clear"),
+           ({"still_speed": -0.1}, "imitation.still_speed")]  # fmt: skip
+    for changes, match in bad:
+        with pytest.raises(ValueError, match=match):
+            ImitationSection(teacher="shortest", **changes)
     # The shipped config keeps the teacher its model learned from; the parked variant replans.
     configs = cli.Path(cli.__file__).parent / "configs"
     assert train_config.load_config(configs / "mix_dagger.toml").imitation.replan_every == 0
@@ -291,8 +286,6 @@ def test_dagger_leaves_out_the_labels_of_a_standing_teacher_and_counts_stalls():
     assert still["samples"] == plain["samples"] - round(still["still"] * plain["samples"])
     stalled = _one_dagger_iteration(stall_weight=2.0)
     assert stalled["samples"] == plain["samples"] and 0.0 <= stalled["stalled"] < 1.0
-    with pytest.raises(ValueError, match="imitation.still_speed"):
-        ImitationSection(teacher="shortest", still_speed=-0.1)
 
 
 def test_the_observer_tells_a_stall_from_its_history():
@@ -329,12 +322,6 @@ def test_the_observer_tells_a_stall_from_its_history():
     cfg, sampler = families.make_family("trap_U")
     with pytest.raises(ValueError, match="stall_weight needs the residual observer"):
         Teacher(SwarmVecEnv(cfg, 1, sampler=sampler), 0.4).stalled(0.5)
-    with pytest.raises(ValueError, match="imitation.stall_weight.*0.5"):
-        ImitationSection(teacher="shortest", stall_weight=0.5)
-    with pytest.raises(ValueError, match="imitation.stall_distance"):
-        ImitationSection(teacher="shortest", stall_distance=0.0)
-    with pytest.raises(ValueError, match="imitation.stall_clear"):
-        ImitationSection(teacher="shortest", stall_clear=-1.0)
 
 
 @pytest.mark.parametrize(

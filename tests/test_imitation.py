@@ -305,7 +305,7 @@ def test_the_observer_tells_a_stall_from_its_history():
     assert observer.stalled(sim, 0.3).tolist() == [[False, True], [False, True]]
     observer.reset(sim, np.array([1]))  # world 1 starts again: no history yet
     assert observer.stalled(sim, 0.5).tolist() == [[True, True], [False, False]]
-    # In a crowd, a stall counts only with no other agent within ``clear`` m.
+    # In a crowd, a stall counts only with no other agent within ``clear`` m (at ``clear`` counts as within).
     cfg, sampler = families.make_family("swarm_own")
     env = SwarmVecEnv(cfg, 2, sampler=sampler, observer=ObserverConfig(n_rays=8, lags=(2, 4)))
     env.reset()
@@ -316,7 +316,7 @@ def test_the_observer_tells_a_stall_from_its_history():
     gap = np.linalg.norm(pos[:, :, None] - pos[:, None], axis=-1) + np.where(np.eye(pos.shape[1]), np.inf, 0.0)
     nearest = gap.min(axis=-1).reshape(-1)
     assert teacher.stalled(0.5).all() and teacher.stalled(0.5, clear=1e-6).all()
-    np.testing.assert_array_equal(teacher.stalled(0.5, clear=float(np.median(nearest))), nearest >= np.median(nearest))
+    np.testing.assert_array_equal(teacher.stalled(0.5, clear=float(np.median(nearest))), nearest > np.median(nearest))
     assert not teacher.stalled(0.5, clear=1e6).any()
     teacher.close()
     cfg, sampler = families.make_family("trap_U")

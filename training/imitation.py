@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from swarm_env.neighbors import k_nearest
 from swarm_env.validation import require_choice, require_int, require_positive
 from training.shortest_path import ShortestPathFollower
 from training.vec_env import SwarmVecEnv
@@ -88,19 +89,20 @@ class ImitationSection:
     #: share and the student stalls in front of it; the travel axis adds up the progress both make instead
     #: (measured: it frees such stalls but fewer traps; README, "Why the student pushes too weakly").
     shortfall_axis: str = "label"
-    #: Weight (>= 1) of the labels of agents that moved less than ``stall_distance`` m over the observer's longest
-    #: lag, over the others' 1, in the whole loss. Where the field works, the student's failures are stalls in
-    #: which its push holds the agent against the field; the labels there (how to leave) are a small share of
-    #: the data. Needs the residual observer (its history tells the stall); 1: every label alike.
+    #: Weight (>= 1) of the labels of stalled agents, over the others' 1, in the whole loss. Where the field works,
+    #: the student's failures are stalls in which its push holds the agent against the field; weighing the labels
+    #: there (how to leave) more was measured no better (README, "Stalls weighing more"). Needs the residual
+    #: observer (its history tells the stall); 1: every label alike.
     stall_weight: float = 1.0
+    #: An agent is stalled when it moved less than this many m over the observer's longest lag.
     stall_distance: float = 0.5
     #: Only stalls with no other agent within this many m weigh ``stall_weight`` (0: every stall). The teacher
     #: leaves the agents to their repulsion, so where a crowd holds an agent its label is no way out.
     stall_clear: float = 0.0
     #: Labels whose teacher would stand, its drift (the field's force plus its label) slower than this many m/s,
-    #: are left out of the regression (0: none). There no control in the box moves the agent (the field is
-    #: stronger than ``u_max``): the label is the box's edge pushed against the field, and a student that copies
-    #: it holds itself in place where a way out exists.
+    #: are left out of the regression (0: none). There the field is stronger than ``u_max`` and the label is the
+    #: box's edge pushed against it, the push a stalled student holds itself in place with; leaving them out was
+    #: measured no better (README, "The labels of a standing teacher left out").
     still_speed: float = 0.0
 
     @property
@@ -174,10 +176,8 @@ class Teacher:
         if observer is None:
             raise ValueError("imitation.stall_weight needs the residual observer: its history tells a stall")
         stalled = observer.stalled(sim, distance)
-        if clear > 0 and sim.N > 1:
-            gap = np.linalg.norm(sim.pos[:, :, None, :] - sim.pos[:, None, :, :], axis=-1)
-            gap[:, np.arange(sim.N), np.arange(sim.N)] = np.inf
-            stalled &= gap.min(axis=-1) >= clear
+        if clear > 0:
+            stalled &= ~k_nearest(sim.pos, 1, clear)[2][..., 0]  # no neighbour within ``clear``
         return stalled.reshape(-1)
 
     def close(self) -> None:

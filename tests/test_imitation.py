@@ -447,15 +447,16 @@ class _LastPush:
 
 def test_the_shipped_students_losses_where_the_field_arrives_include_stalls_against_the_field():
     """In ``hpf_escape`` the two robots meet head on and stay; in one lost ``clutter`` episode (suite seed 97 of
-    the row) the robot stands before a circle. Each time the push cancels the field: the stall a shortfall along
-    split labels makes (README, the ``travel`` variant)."""
+    the row) the robot stands before a circle; in five lost ``trap_l`` episodes the teacher frees (offsets 26, 59,
+    95, 114 and 128) it stands before the trap. Each time the push cancels the field: the stall a shortfall along
+    split labels makes (README, the ``travel`` variant and "Stalls weighing more")."""
     from training import suite
     from training.evaluation import rollout
 
-    for row_name, offsets in (("scenario:hpf_escape", [0, 1]), ("clutter", [97])):
+    for row_name, offsets in (("scenario:hpf_escape", [0, 1]), ("clutter", [97]), ("trap_l", [26, 59, 95, 114, 128])):
         row = suite.select_rows([row_name])[0]
         cfg, sampler = row.build()
-        seeds = [row.seeds(100)[o] for o in offsets]
+        seeds = [row.seeds(200)[o] for o in offsets]
         last = _LastPush(trained.load(MODELS / "mix_dagger").actor)
         assert not rollout(cfg, seeds, last, sampler)["success"].any(), row_name
         out = ~last.arrived

@@ -239,17 +239,18 @@ def imitate(model: Any, venv: Any, cfg: ImitationSection, seed: int) -> list[dic
                     actions = actions + noise
                 actions = np.clip(actions, -bound, bound)
                 labelled += int(moving.sum())
+                need_force = data_f is not None or cfg.still_speed > 0
+                forces = np.concatenate([t.forces() for t in teachers]) if need_force else None
                 if cfg.still_speed > 0:  # left out: labels where the teacher itself would stand
-                    drift = labels + np.concatenate([t.forces() for t in teachers])
-                    still = moving & (np.linalg.norm(drift, axis=-1) < cfg.still_speed)
+                    still = moving & (np.linalg.norm(labels + forces, axis=-1) < cfg.still_speed)
                     stills += int(still.sum())
                     moving = moving & ~still
                 n = int(moving.sum())
                 idx = (head + np.arange(n)) % cfg.max_samples
                 data_x[idx], data_y[idx] = obs[moving], labels[moving]
                 if data_f is not None:
-                    data_f[idx] = np.concatenate([t.forces() for t in teachers])[moving]
-                if cfg.stall_weight != 1.0:
+                    data_f[idx] = forces[moving]
+                if data_w is not None:
                     stalled = np.concatenate([t.stalled(cfg.stall_distance, cfg.stall_clear) for t in teachers])[moving]
                     data_w[idx] = np.where(stalled, cfg.stall_weight, 1.0)
                     stalls += int(stalled.sum())
@@ -281,7 +282,7 @@ def imitate(model: Any, venv: Any, cfg: ImitationSection, seed: int) -> list[dic
                     "fit_s": time.perf_counter() - t1,
                 }
             )
-            if cfg.stall_weight != 1.0:  # the share of this iteration's labels given the stall weight
+            if data_w is not None:  # the share of this iteration's labels given the stall weight
                 rows[-1]["stalled"] = stalls / max(labelled, 1)
             if cfg.still_speed > 0:  # the share left out, the teacher standing
                 rows[-1]["still"] = stills / max(labelled, 1)

@@ -8,6 +8,7 @@ and per obstacle, ``(*W, P, M, ...)``, with obstacles ordered spheres, then boxe
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -216,6 +217,17 @@ def free_distance(
     """Free distance ``(*W, P)`` (m, at most ``limit``) from ``origin`` along the unit ``direction`` (both
     ``(*W, P, dim)``) before coming within ``clearance`` of an obstacle: ``steps`` of sphere tracing on the
     signed distance, each a safe step; 0 where the origin is already that close."""
+    origin, direction = np.asarray(origin, float), np.asarray(direction, float)
+    limit = np.broadcast_to(np.asarray(limit, float), origin.shape[:-1])
+    if obstacles.count == 0:
+        return limit.copy()
+    return jit.dispatch(_free_distance_compiled, _free_distance, origin, direction, limit, obstacles,
+                        float(clearance), int(steps))  # fmt: skip
+
+
+def _free_distance(
+    origin: Array, direction: Array, limit: Array, obstacles: Obstacles, clearance: float, steps: int
+) -> Array:
     t = np.zeros(origin.shape[:-1])
     for _ in range(steps):
         gap = closest_point(origin + t[..., None] * direction, obstacles)[1].min(axis=-1) - clearance
@@ -241,9 +253,11 @@ def outward_normal(q: Array, closest: Array, sd: Array) -> Array:
 # so both paths agree bit for bit (tests/test_compiled.py).
 
 
-def _closest_point_compiled(q: Array, obstacles: Obstacles) -> tuple[Array, Array] | None:
-    """:func:`closest_point` by the compiled kernel, or None where it does not apply (points and layouts
-    whose world dimensions neither match nor broadcast from one layout, polygons outside 2-D)."""
+def _kernel_layout(q: Array, obstacles: Obstacles) -> tuple[tuple[int, ...], list[Array], Array] | None:
+    """The kernels' view of points ``q`` ``(*W, P, dim)`` and their layout: the leading world shape (``(1,)`` for
+    one layout shared by every point), the obstacle arrays with that one world axis, and the points
+    ``(lead, P, dim)``; None where the kernels do not apply (world dimensions that neither match nor broadcast
+    from one layout, polygons outside 2-D, a dimension they are not built for)."""
     dim = q.shape[-1]
     if q.ndim < 2 or obstacles.dim != dim or dim not in _CLOSEST_KERNELS:
         return None
@@ -264,22 +278,135 @@ def _closest_point_compiled(q: Array, obstacles: Obstacles) -> tuple[Array, Arra
         lead, pts = (flat,), q.reshape(flat, -1, dim)
     else:
         return None
-    pts = np.ascontiguousarray(pts, dtype=np.float64)
-    m = obstacles.count
+    return lead, per, np.ascontiguousarray(pts, dtype=np.float64)
+
+
+def _closest_point_compiled(q: Array, obstacles: Obstacles) -> tuple[Array, Array] | None:
+    """:func:`closest_point` by the compiled kernel, or None where it does not apply (``_kernel_layout``)."""
+    layout = _kernel_layout(q, obstacles)
+    if layout is None:
+        return None
+    lead, per, pts = layout
+    m, dim = obstacles.count, q.shape[-1]
     closest = np.empty((*lead, pts.shape[1], m, dim))
     sd = np.empty((*lead, pts.shape[1], m))
     _closest_kernel(pts, *per, closest, sd)
     return closest.reshape(*q.shape[:-1], m, dim), sd.reshape(*q.shape[:-1], m)
 
 
+def _free_distance_compiled(
+    origin: Array, direction: Array, limit: Array, obstacles: Obstacles, clearance: float, steps: int
+) -> Array | None:
+    """:func:`free_distance` by the compiled kernel (each trace stops on its own: a stopped trace stays where
+    it is, so the result is the reference's), or None where it does not apply."""
+    layout = _kernel_layout(origin, obstacles)
+    if layout is None:
+        return None
+    lead, per, pts = layout
+    dirs = np.ascontiguousarray(direction, dtype=np.float64).reshape(pts.shape)
+    lim = np.ascontiguousarray(limit, dtype=np.float64).reshape(pts.shape[:-1])
+    t = np.empty(pts.shape[:-1])
+    _trace_kernel(pts, dirs, lim, *per, clearance, steps, t)
+    return t.reshape(origin.shape[:-1])
+
+
+def _point_kernel_for(d: int):
+    """The signed distance of one point to every obstacle and the closest points on them, for dimension ``d``:
+    the body both compiled kernels share."""
+
+    @jit.kernel
+    def point(pt, wo, sc, sr, bc, bh, brot, pv, closest, sd, diff, local, clamped, local_cp):  # pragma: no cover
+        # pt (d,) one point; obstacle arrays (Wo, ...) read at world wo; closest (M, d), sd (M,) its rows; the
+        # last four: scratch (d,).
+        ms, mb, mp, nv = sr.shape[1], bh.shape[1], pv.shape[1], pv.shape[2]
+        for m in range(ms):
+            s = 0.0
+            for k in range(d):
+                diff[k] = pt[k] - sc[wo, m, k]
+                s = s + diff[k] * diff[k]  # 0.0 + x is x: the reference's c0*c0 + c1*c1 ...
+            dist = np.sqrt(s)
+            far = dist > _TINY
+            inv = max(dist, _TINY)
+            r = sr[wo, m]
+            for k in range(d):
+                unit = diff[k] / inv if far else (1.0 if k == 0 else 0.0)
+                closest[m, k] = sc[wo, m, k] + unit * r
+            sd[m] = dist - r
+        for mm in range(mb):
+            m = ms + mm
+            for k in range(d):
+                diff[k] = pt[k] - bc[wo, mm, k]
+            for i in range(d):
+                acc = brot[wo, mm, 0, i] * diff[0]
+                for j in range(1, d):
+                    acc = acc + brot[wo, mm, j, i] * diff[j]
+                local[i] = acc
+            s = 0.0
+            for i in range(d):
+                h = bh[wo, mm, i]
+                clamped[i] = min(max(local[i], -h), h)
+                g = local[i] - clamped[i]
+                s = s + g * g
+            gap = np.sqrt(s)
+            inside = gap <= 0.0
+            axis = 0
+            face = bh[wo, mm, 0] - abs(local[0])
+            for i in range(1, d):
+                depth = bh[wo, mm, i] - abs(local[i])
+                if depth < face:
+                    axis, face = i, depth
+            for i in range(d):
+                h = bh[wo, mm, i]
+                if not inside:
+                    local_cp[i] = clamped[i]
+                elif i == axis:
+                    local_cp[i] = h if local[i] >= 0.0 else -h
+                else:
+                    local_cp[i] = local[i]
+            for i in range(d):
+                acc = brot[wo, mm, i, 0] * local_cp[0]
+                for j in range(1, d):
+                    acc = acc + brot[wo, mm, i, j] * local_cp[j]
+                closest[m, i] = bc[wo, mm, i] + acc
+            sd[m] = -face if inside else gap
+        for mm in range(mp):
+            m = ms + mb + mm
+            x, y = pt[0], pt[1]
+            best, bx, by = np.inf, 0.0, 0.0
+            inside = True
+            for v in range(nv):
+                ax, ay = pv[wo, mm, v, 0], pv[wo, mm, v, 1]
+                nxt = v + 1 if v + 1 < nv else 0
+                abx, aby = pv[wo, mm, nxt, 0] - ax, pv[wo, mm, nxt, 1] - ay
+                len2 = abx * abx + aby * aby
+                pax, pay = x - ax, y - ay
+                t = min(max((pax * abx + pay * aby) / max(len2, _TINY), 0.0), 1.0)
+                cx, cy = ax + t * abx, ay + t * aby
+                ex, ey = x - cx, y - cy
+                d2 = ex * ex + ey * ey
+                if d2 < best:
+                    best, bx, by = d2, cx, cy
+                if abx * pay - aby * pax < 0.0:
+                    inside = False
+            closest[m, 0] = bx
+            closest[m, 1] = by
+            dist = np.sqrt(best)
+            sd[m] = -dist if inside else dist
+
+    return point
+
+
+_POINT_KERNELS = jit.per_dim(_point_kernel_for)
+
+
 def _closest_kernel_for(d: int):
     """The closest-point kernel for points of dimension ``d`` (see :func:`swarm_env.jit.per_dim`)."""
+    point = _POINT_KERNELS[d]
 
     @jit.kernel
     def kernel(q, sc, sr, bc, bh, brot, pv, closest, sd):  # pragma: no cover - compiled
         # q (W, P, d); obstacle arrays (Wo, ...) with Wo = W, or 1 for one layout shared by all W.
         W, P = q.shape[0], q.shape[1]
-        ms, mb, mp, nv = sr.shape[1], bh.shape[1], pv.shape[1], pv.shape[2]
         diff = np.empty(d)
         local = np.empty(d)
         clamped = np.empty(d)
@@ -287,79 +414,43 @@ def _closest_kernel_for(d: int):
         for w in range(W):
             wo = w if sr.shape[0] > 1 else 0
             for p in range(P):
-                for m in range(ms):
-                    s = 0.0
+                point(q[w, p], wo, sc, sr, bc, bh, brot, pv, closest[w, p], sd[w, p], diff, local, clamped, local_cp)
+
+    return kernel
+
+
+def _trace_kernel_for(d: int):
+    """The sphere-tracing kernel of :func:`free_distance` for dimension ``d``."""
+    point = _POINT_KERNELS[d]
+
+    @jit.kernel
+    def kernel(origin, direction, limit, sc, sr, bc, bh, brot, pv, clearance, steps, t_out):  # pragma: no cover
+        # origin, direction (W, P, d); limit, t_out (W, P); obstacles as in the closest-point kernel.
+        W, P = origin.shape[0], origin.shape[1]
+        m = sr.shape[1] + bh.shape[1] + pv.shape[1]
+        x = np.empty(d)
+        closest = np.empty((m, d))
+        sd = np.empty(m)
+        diff = np.empty(d)
+        local = np.empty(d)
+        clamped = np.empty(d)
+        local_cp = np.empty(d)
+        for w in range(W):
+            wo = w if sr.shape[0] > 1 else 0
+            for p in range(P):
+                t = 0.0
+                for _ in range(steps):
                     for k in range(d):
-                        diff[k] = q[w, p, k] - sc[wo, m, k]
-                        s = s + diff[k] * diff[k]  # 0.0 + x is x: the reference's c0*c0 + c1*c1 ...
-                    dist = np.sqrt(s)
-                    far = dist > _TINY
-                    inv = max(dist, _TINY)
-                    r = sr[wo, m]
-                    for k in range(d):
-                        unit = diff[k] / inv if far else (1.0 if k == 0 else 0.0)
-                        closest[w, p, m, k] = sc[wo, m, k] + unit * r
-                    sd[w, p, m] = dist - r
-                for mm in range(mb):
-                    m = ms + mm
-                    for k in range(d):
-                        diff[k] = q[w, p, k] - bc[wo, mm, k]
-                    for i in range(d):
-                        acc = brot[wo, mm, 0, i] * diff[0]
-                        for j in range(1, d):
-                            acc = acc + brot[wo, mm, j, i] * diff[j]
-                        local[i] = acc
-                    s = 0.0
-                    for i in range(d):
-                        h = bh[wo, mm, i]
-                        clamped[i] = min(max(local[i], -h), h)
-                        g = local[i] - clamped[i]
-                        s = s + g * g
-                    gap = np.sqrt(s)
-                    inside = gap <= 0.0
-                    axis = 0
-                    face = bh[wo, mm, 0] - abs(local[0])
-                    for i in range(1, d):
-                        depth = bh[wo, mm, i] - abs(local[i])
-                        if depth < face:
-                            axis, face = i, depth
-                    for i in range(d):
-                        h = bh[wo, mm, i]
-                        if not inside:
-                            local_cp[i] = clamped[i]
-                        elif i == axis:
-                            local_cp[i] = h if local[i] >= 0.0 else -h
-                        else:
-                            local_cp[i] = local[i]
-                    for i in range(d):
-                        acc = brot[wo, mm, i, 0] * local_cp[0]
-                        for j in range(1, d):
-                            acc = acc + brot[wo, mm, i, j] * local_cp[j]
-                        closest[w, p, m, i] = bc[wo, mm, i] + acc
-                    sd[w, p, m] = -face if inside else gap
-                for mm in range(mp):
-                    m = ms + mb + mm
-                    x, y = q[w, p, 0], q[w, p, 1]
-                    best, bx, by = np.inf, 0.0, 0.0
-                    inside = True
-                    for v in range(nv):
-                        ax, ay = pv[wo, mm, v, 0], pv[wo, mm, v, 1]
-                        nxt = v + 1 if v + 1 < nv else 0
-                        abx, aby = pv[wo, mm, nxt, 0] - ax, pv[wo, mm, nxt, 1] - ay
-                        len2 = abx * abx + aby * aby
-                        pax, pay = x - ax, y - ay
-                        t = min(max((pax * abx + pay * aby) / max(len2, _TINY), 0.0), 1.0)
-                        cx, cy = ax + t * abx, ay + t * aby
-                        ex, ey = x - cx, y - cy
-                        d2 = ex * ex + ey * ey
-                        if d2 < best:
-                            best, bx, by = d2, cx, cy
-                        if abx * pay - aby * pax < 0.0:
-                            inside = False
-                    closest[w, p, m, 0] = bx
-                    closest[w, p, m, 1] = by
-                    dist = np.sqrt(best)
-                    sd[w, p, m] = -dist if inside else dist
+                        x[k] = origin[w, p, k] + t * direction[w, p, k]
+                    point(x, wo, sc, sr, bc, bh, brot, pv, closest, sd, diff, local, clamped, local_cp)
+                    nearest = sd[0]
+                    for j in range(1, m):
+                        nearest = min(nearest, sd[j])
+                    moved = min(t + max(nearest - clearance, 0.0), limit[w, p])
+                    if moved == t:  # stopped, at a wall or at its limit: it would stay there
+                        break
+                    t = moved
+                t_out[w, p] = t
 
     return kernel
 
@@ -370,3 +461,11 @@ _CLOSEST_KERNELS = jit.per_dim(_closest_kernel_for)
 def _closest_kernel(q: Array, *arrays: Array) -> None:
     """Closest points and signed distances into the last two of ``arrays``, by the kernel for q's dimension."""
     _CLOSEST_KERNELS[q.shape[-1]](q, *arrays)
+
+
+_TRACE_KERNELS = jit.per_dim(_trace_kernel_for)
+
+
+def _trace_kernel(origin: Array, *args: Any) -> None:
+    """Sphere tracing into the last of ``args``, by the kernel for the origins' dimension."""
+    _TRACE_KERNELS[origin.shape[-1]](origin, *args)

@@ -1,8 +1,9 @@
-"""The compiled kernels against their numpy reference: closest points, Khatib repulsion, noise, obstacle
-observations, and whole trajectories of every registered scenario, equal bit for bit on both paths."""
+"""The compiled kernels against their numpy reference: closest points, sphere tracing, Khatib repulsion, noise,
+obstacle observations, and whole trajectories of every registered scenario, equal bit for bit on both paths."""
 
 from __future__ import annotations
 
+import itertools
 import os
 import subprocess
 import sys
@@ -14,7 +15,7 @@ from swarm_env import geometry, jit, noise, observation_rows
 from swarm_env.config import ObstacleSpec, ScenarioConfig, obstacles_from_specs
 from swarm_env.fields import _common
 from swarm_env.fields._common import khatib_force
-from swarm_env.geometry import Obstacles, closest_point
+from swarm_env.geometry import Obstacles, closest_point, free_distance
 from swarm_env.scenarios import get_scenario, scenario_names
 from swarm_env.sim import SwarmSim
 
@@ -40,6 +41,7 @@ def kernel_calls(monkeypatch) -> dict[str, int]:
     calls: dict[str, int] = {}
     for module, name in [
         (geometry, "_closest_kernel"),
+        (geometry, "_trace_kernel"),
         (_common, "_khatib_force_kernel"),
         (noise, "_uniform_kernel"),
         (observation_rows, "obstacle_obs_kernel"),
@@ -121,6 +123,31 @@ def test_closest_point_with_no_obstacles_and_float32_points(rng):
     np.testing.assert_array_equal(c1, c0)
     (c1, s1), _ = _both(lambda: closest_point(q32, Obstacles.empty(2)))
     assert c1.shape == (30, 0, 2) and s1.shape == (30, 0)
+
+
+@pytest.mark.parametrize("specs", [SPECS_2D, SPECS_3D], ids=["2d", "3d"])
+def test_free_distance_equals_reference(specs, rng, kernel_calls):
+    """Rays from random points (some inside obstacles), per-ray and scalar limits, one layout shared by the worlds
+    and one per world: the same distances on both paths, the traces that stop early included."""
+    dim = len(specs[0].center)
+    base = obstacles_from_specs(specs, dim)
+    origin = _points(rng, specs, (3, 60))
+    direction = rng.normal(size=origin.shape)
+    direction /= np.linalg.norm(direction, axis=-1, keepdims=True)
+    limits = (rng.uniform(0.0, 15.0, size=(3, 60)), 12.0)
+    layouts = (base, base.broadcast_to_worlds(3), Obstacles.stack([base, base, base]))
+    for layout, limit, steps in itertools.product(layouts, limits, (3, 40)):
+        t1, t0 = _both(lambda a=(limit, layout, steps): free_distance(origin, direction, a[0], a[1], 0.1, a[2]))
+        np.testing.assert_array_equal(t1, t0)
+        assert t1.shape == (3, 60) and np.all((t1 >= 0) & (t1 <= np.broadcast_to(limit, t1.shape)))
+    assert kernel_calls == {"_trace_kernel": 12}
+    assert np.any(t1 == 0.0) and np.any(t1 == 12.0) and np.any((t1 > 0) & (t1 < 12.0))
+
+
+def test_free_distance_without_obstacles_is_the_limit():
+    limit = np.array([[1.0, 2.5]])
+    t = free_distance(np.zeros((1, 2, 2)), np.ones((1, 2, 2)) / np.sqrt(2), limit, Obstacles.empty(2), 0.1, 10)
+    np.testing.assert_array_equal(t, limit)
 
 
 @pytest.mark.parametrize("specs", [SPECS_2D, SPECS_3D], ids=["2d", "3d"])

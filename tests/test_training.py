@@ -117,6 +117,19 @@ def test_interpolation_is_exact_on_a_linear_map():
     np.testing.assert_allclose(geodesic.interpolate(np.stack([lin] * 3), grid, pts), 2 * pts[:, 0] - 3 * pts[:, 1] + 1)
 
 
+def test_interpolation_probes_each_map_at_many_points():
+    """Probes ``(K, *L, dim)`` give, probe for probe, the values of one call per probe (the teacher's gradient
+    asks for 2 dim probes of every agent's map in one call)."""
+    rng = np.random.default_rng(3)
+    grid = geodesic.Grid.over(np.zeros(2), np.array([4.0, 3.0]), 0.5)
+    maps = rng.uniform(0.0, 9.0, size=(2, 3, *grid.shape))
+    probes = rng.uniform(-0.5, 4.5, size=(4, 2, 3, 2))
+    together = geodesic.interpolate(maps, grid, probes)
+    assert together.shape == (4, 2, 3)
+    for k in range(4):
+        np.testing.assert_array_equal(together[k], geodesic.interpolate(maps, grid, probes[k]))
+
+
 def test_bounding_spheres_enclose_the_obstacles():
     obstacles = _box((5.0, 4.0), (0.2, 4.0))
     centres, radii = geodesic.bounding_spheres(obstacles)

@@ -168,23 +168,28 @@ def distance_map(
 
 
 def interpolate(maps: Array, grid: Grid, pos: Array) -> Array:
-    """Values ``(*L,)`` of maps ``(*L, *grid.shape)`` at points ``(*L, dim)``, by multilinear interpolation."""
-    lead = pos.shape[:-1]
+    """Values ``(*K, *L)`` of maps ``(*L, *grid.shape)`` at points ``(*K, *L, dim)`` (``K``: any number of probes
+    per map), by multilinear interpolation."""
     shape = np.asarray(grid.shape)
-    u = (pos - grid.low) / grid.cell - 0.5
+    n_maps = maps.size // max(grid.size, 1)
+    lead = pos.shape[:-1]
+    u = (pos.reshape(-1, n_maps, grid.dim) - grid.low) / grid.cell - 0.5
     u = np.clip(u, 0.0, shape - 1)
     base = np.minimum(np.floor(u).astype(np.int64), np.maximum(shape - 2, 0))
     frac = u - base
-    flat = maps.reshape(*lead, -1)
-    out = np.zeros(lead)
+    flat = maps.reshape(n_maps, -1)
+    rows = np.arange(n_maps)
     strides = np.asarray([int(np.prod(shape[k + 1 :])) for k in range(grid.dim)])
+    out = np.zeros(frac.shape[:-1])
     for corner in itertools.product((0, 1), repeat=grid.dim):
         c = np.asarray(corner)
         idx = np.minimum(base + c, shape - 1)
-        weight = np.prod(np.where(c == 1, frac, 1.0 - frac), axis=-1)
-        value = np.take_along_axis(flat, (idx @ strides)[..., None], axis=-1)[..., 0]
-        out = out + weight * value
-    return out
+        side = np.where(c == 1, frac, 1.0 - frac)
+        weight = side[..., 0]
+        for k in range(1, grid.dim):  # the product in axis order, as np.prod forms it
+            weight = weight * side[..., k]
+        out = out + weight * flat[rows, idx @ strides]
+    return out.reshape(lead)
 
 
 def world_layout(obstacles: Obstacles, w: int) -> Obstacles:
@@ -258,5 +263,5 @@ class GeodesicMaps:
         return distance_map(self.grid, blocked, goal, self._graph, half)
 
     def distance(self, pos: Array) -> Array:
-        """Geodesic distance ``(B, N)`` of every agent ``(B, N, dim)`` to its goal."""
+        """Geodesic distance ``(*K, B, N)`` to its goal of every agent at positions ``(*K, B, N, dim)``."""
         return interpolate(self.maps, self.grid, pos)

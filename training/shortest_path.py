@@ -146,10 +146,10 @@ class ShortestPathFollower:
         else:
             offset = _TIE_BREAK
         at = pos + 0.3 * self.h * offset
+        steps = self.h * np.eye(sim.dim)[:, None, None, :]  # (dim, 1, 1, dim): one probe pair per axis
+        ahead, behind = np.split(self.maps.distance(np.concatenate([at + steps, at - steps])), 2)
         for k in range(sim.dim):
-            step = np.zeros(sim.dim)
-            step[k] = self.h
-            grad[..., k] = (self.maps.distance(at + step) - self.maps.distance(at - step)) / (2 * self.h)
+            grad[..., k] = (ahead[k] - behind[k]) / (2 * self.h)
         descent = -grad
         straight = (dist < self.direct) | (np.linalg.norm(descent, axis=-1) < 1e-9) | self._in_sight(sim, dist)
         s = np.where(straight[..., None], to_goal, descent)

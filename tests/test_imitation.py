@@ -75,8 +75,8 @@ def test_imitation_config_is_checked_and_named():
            ({"shortfall_weight": 0.5}, "imitation.shortfall_weight.*0.5"),
            ({"shortfall_axis": "side"}, "imitation.shortfall_axis.*'side'"),
            ({"stall_weight": 0.5}, "imitation.stall_weight.*0.5"), ({"stall_distance": 0}, "imitation.stall_distance"),
-           ({"stall_clear": -1.0}, "imitation.stall_clear"),
-           ({"still_speed": -0.1}, "imitation.still_speed")]  # fmt: skip
+           ({"stall_clear": -1.0}, "imitation.stall_clear"), ({"still_speed": -0.1}, "imitation.still_speed"),
+           ({"symmetry": "ball"}, "imitation.symmetry.*'ball'")]  # fmt: skip
     for changes, match in bad:
         with pytest.raises(ValueError, match=match):
             ImitationSection(teacher="shortest", **changes)
@@ -99,6 +99,10 @@ def test_imitation_config_is_checked_and_named():
         variant = train_config.load_config(configs / f"mix_dagger{name}.toml")
         assert variant.imitation == dataclasses.replace(base.imitation, **changed), name
         assert variant.env == base.env and variant.ppo == base.ppo and variant.train == base.train, name
+    cup3d = train_config.load_config(configs / "cup3d_dagger.toml")
+    turned = train_config.load_config(configs / "cup3d_dagger_sym.toml")
+    assert turned.imitation == dataclasses.replace(cup3d.imitation, symmetry="cube")
+    assert turned.env == cup3d.env and turned.ppo == cup3d.ppo and turned.train == cup3d.train
     novel = train_config.load_config(configs / "mix_dagger_novel.toml")
     assert novel.env.observer == {**v2.env.observer, "velocity": False}
     with pytest.raises(ValueError, match="imitation.iterations"):

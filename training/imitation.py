@@ -30,6 +30,7 @@ from numpy.typing import NDArray
 from swarm_env.neighbors import k_nearest
 from swarm_env.validation import require_choice, require_int, require_positive
 from training.shortest_path import ShortestPathFollower
+from training.symmetry import SYMMETRIES, Turns, cube_turns
 from training.vec_env import SwarmVecEnv
 
 log = logging.getLogger("training.train")
@@ -104,6 +105,10 @@ class ImitationSection:
     #: box's edge pushed against it, the push a stalled student holds itself in place with; leaving them out was
     #: measured no better (README, "The labels of a standing teacher left out").
     still_speed: float = 0.0
+    #: ``cube``: each fitted batch turns every sample by a random signed permutation of the axes (observation
+    #: and label alike, ``training.symmetry``), so a label learned in one orientation teaches all of them; for
+    #: the env's own world-frame observation in a cube-shaped domain (the 3-D residual). ``""``: none.
+    symmetry: str = ""
 
     @property
     def shortfall_on_travel(self) -> bool:
@@ -114,6 +119,7 @@ class ImitationSection:
         require_choice("imitation.teacher", self.teacher, TEACHERS)
         require_choice("imitation.loss", self.loss, LOSSES)
         require_choice("imitation.shortfall_axis", self.shortfall_axis, SHORTFALL_AXES)
+        require_choice("imitation.symmetry", self.symmetry, SYMMETRIES)
         for name in ("iterations", "steps_per_iteration", "epochs", "batch_size", "max_samples"):
             require_int(f"imitation.{name}", getattr(self, name))
         require_int("imitation.value_rounds", self.value_rounds, minimum=0)
@@ -207,6 +213,7 @@ def imitate(model: Any, venv: Any, cfg: ImitationSection, seed: int) -> list[dic
     venv.seed(seed)
     obs = venv.reset()
     envs = sub_envs(venv)
+    turns = cube_turns(envs) if cfg.symmetry else None
     teachers = [Teacher(env, cfg.margin, cfg.replan_every) for env in envs]
     params = [*policy.features_extractor.parameters(), *policy.mlp_extractor.policy_net.parameters()]
     params += list(policy.action_net.parameters())
@@ -268,7 +275,7 @@ def imitate(model: Any, venv: Any, cfg: ImitationSection, seed: int) -> list[dic
                 group["lr"] = cfg.learning_rate * fraction
             force = None if data_f is None else data_f[:filled]
             weight = None if data_w is None else data_w[:filled]
-            loss = _regress(policy, optim, data_x[:filled], data_y[:filled], cfg, rng, force, weight)
+            loss = _regress(policy, optim, data_x[:filled], data_y[:filled], cfg, rng, force, weight, turns)
             rows.append(
                 {
                     "iteration": it,
@@ -347,10 +354,11 @@ def _fit_value(model: Any, venv: Any, obs: NDArray[np.float32], cfg: ImitationSe
 
 def _regress(policy: Any, optim: Any, x: NDArray[np.float32], y: NDArray[np.float32], cfg: ImitationSection,
              rng: np.random.Generator, force: NDArray[np.float32] | None = None,
-             weight: NDArray[np.float32] | None = None) -> float:  # fmt: skip
+             weight: NDArray[np.float32] | None = None, turns: Turns | None = None) -> float:  # fmt: skip
     """``cfg.epochs`` passes of regression (``cfg.loss``: squared or absolute error) of the policy's mean on ``y``
     (``force``: the field's force beside each label, ``(M, dim)`` m/s, for ``shortfall_axis = "travel"``;
-    ``weight``: each label's weight ``(M,)`` in the loss, default 1); the last pass's mean loss."""
+    ``weight``: each label's weight ``(M,)`` in the loss, default 1; ``turns``: each batch's samples turned by
+    random elements of that symmetry group); the last pass's mean loss."""
     import torch as th
 
     xt, yt = th.as_tensor(x), th.as_tensor(y)
@@ -362,6 +370,7 @@ def _regress(policy: Any, optim: Any, x: NDArray[np.float32], y: NDArray[np.floa
         if force is None or force.shape != y.shape:
             raise ValueError("shortfall_axis = 'travel' needs the field's force beside every label")
         axis_t = yt + th.as_tensor(force)
+    maps = None if turns is None else turns.torch()
     policy.set_training_mode(True)
     loss_sum, count = 0.0, 0
     for _ in range(cfg.epochs):
@@ -369,8 +378,15 @@ def _regress(policy: Any, optim: Any, x: NDArray[np.float32], y: NDArray[np.floa
         loss_sum, count = 0.0, 0
         for start in range(0, len(x), cfg.batch_size):
             batch = order[start : start + cfg.batch_size]
-            err = policy_mean(policy, xt[batch]) - yt[batch]
+            xb, yb = xt[batch], yt[batch]
             axis = axis_t[batch] if cfg.shortfall_weight != 1.0 else None
+            if maps is not None:  # one turn per sample, the same for its observation, label and axis
+                g = th.as_tensor(rng.integers(len(turns), size=len(batch)))
+                xb = th.gather(xb, 1, maps["obs_index"][g]) * maps["obs_sign"][g]
+                yb = th.gather(yb, 1, maps["act_index"][g]) * maps["act_sign"][g]
+                if axis is not None:
+                    axis = th.gather(axis, 1, maps["act_index"][g]) * maps["act_sign"][g]
+            err = policy_mean(policy, xb) - yb
             loss = _batch_loss(err, cfg, axis) if wt is None else th.mean(wt[batch] * _label_loss(err, cfg, axis))
             optim.zero_grad()
             loss.backward()

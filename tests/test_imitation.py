@@ -99,10 +99,13 @@ def test_imitation_config_is_checked_and_named():
         variant = train_config.load_config(configs / f"mix_dagger{name}.toml")
         assert variant.imitation == dataclasses.replace(base.imitation, **changed), name
         assert variant.env == base.env and variant.ppo == base.ppo and variant.train == base.train, name
+    # The 3-D variants: each changes cup3d_dagger.toml's imitation section alone.
     cup3d = train_config.load_config(configs / "cup3d_dagger.toml")
-    turned = train_config.load_config(configs / "cup3d_dagger_sym.toml")
-    assert turned.imitation == dataclasses.replace(cup3d.imitation, symmetry="cube")
-    assert turned.env == cup3d.env and turned.ppo == cup3d.ppo and turned.train == cup3d.train
+    for name, changed in (("_sym", {"symmetry": "cube"}), ("_sw9", {"shortfall_weight": 9.0}),
+                          ("_sym_sw9", {"symmetry": "cube", "shortfall_weight": 9.0})):  # fmt: skip
+        variant = train_config.load_config(configs / f"cup3d_dagger{name}.toml")
+        assert variant.imitation == dataclasses.replace(cup3d.imitation, **changed), name
+        assert variant.env == cup3d.env and variant.ppo == cup3d.ppo and variant.train == cup3d.train, name
     novel = train_config.load_config(configs / "mix_dagger_novel.toml")
     assert novel.env.observer == {**v2.env.observer, "velocity": False}
     with pytest.raises(ValueError, match="imitation.iterations"):
@@ -435,7 +438,8 @@ def test_shipped_imitation_models_free_held_out_traps_and_keep_easy_cases():
 
 
 class _LastPush:
-    """A shipped actor that keeps its last push and the field's force under it, ``(B, N, 2)`` m/s each."""
+    """A shipped actor that keeps its last push and the field's force under it, ``(B, N, dim)`` m/s each, and the
+    simulator it acted on."""
 
     def __init__(self, actor) -> None:
         self.actor = actor
@@ -446,6 +450,7 @@ class _LastPush:
     def act_sim(self, sim) -> np.ndarray:
         u = self.actor.act_sim(sim)
         self.push, self.force, self.arrived = u.copy(), sim.force.copy(), sim.arrived.copy()
+        self.sim = sim
         return u
 
 
@@ -467,6 +472,33 @@ def test_the_shipped_students_losses_where_the_field_arrives_include_stalls_agai
         push = np.linalg.norm(last.push[out], axis=-1)
         drift = np.linalg.norm(last.push[out] + last.force[out], axis=-1)
         assert push.min() > 0.5 and drift.max() < 0.05, (row_name, push, drift)
+
+
+def test_the_first_3d_students_losses_stand_in_the_cup_where_the_attraction_reaches_u_max():
+    """``cup3d_dagger`` on the suite's 200 ``trap3d_u`` episodes loses 36. 29 of them end 2.5-3.3 m from the goal,
+    where tapf's attraction (0.5 m/s per m of distance) reaches u_max = 1.5 m/s, 23 inside the cup, and 26 stand
+    (push plus field under 0.05 m/s). The cups lie along a coordinate axis, so along it no push in the box of
+    +-1.5 m/s per axis beats the attraction farther out: the cup had to be avoided at its mouth (README, "The
+    3-D residual")."""
+    from training import suite
+    from training.evaluation import rollout
+
+    row = suite.select_rows(["trap3d_u"])[0]
+    cfg, sampler = row.build()
+    seeds = list(row.seeds(200))
+    last = _LastPush(suite.as_sim_policy(suite.make_policy(str(MODELS / "cup3d_dagger"))))
+    ep = rollout(cfg, seeds, last, sampler)
+    lost = np.flatnonzero(ep["success"] == 0)
+    assert len(lost) == 36, len(lost)
+    sim = last.sim
+    pos, goal = sim.pos[lost, 0], sim.goal[lost, 0]
+    low = np.min(sim.obstacles.box_center - sim.obstacles.box_half, axis=1)[lost]  # each cup's bounding box
+    high = np.max(sim.obstacles.box_center + sim.obstacles.box_half, axis=1)[lost]
+    inside = np.all((pos > low) & (pos < high), axis=-1)
+    dist = np.linalg.norm(goal - pos, axis=-1)
+    drift = np.linalg.norm(last.push[lost, 0] + last.force[lost, 0], axis=-1)
+    held = (dist > 2.5) & (dist < 3.3)
+    assert (held.sum(), inside.sum(), (drift < 0.05).sum()) == (29, 23, 26), (len(lost), dist, inside, drift)
 
 
 def test_the_ablation_lets_the_rays_pass_parked_agents(monkeypatch):

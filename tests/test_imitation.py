@@ -422,7 +422,8 @@ def test_shipped_imitation_models_free_held_out_traps_and_keep_easy_cases():
     from training import suite
 
     torch.set_num_threads(1)
-    policies = {"mix_dagger": str(MODELS / "mix_dagger"), "cup3d": str(MODELS / "cup3d_dagger")}
+    policies = {"mix_dagger": str(MODELS / "mix_dagger"), "cup3d": str(MODELS / "cup3d_dagger"),
+                "cup3d_sym_sw9": str(MODELS / "cup3d_sym_sw9")}  # fmt: skip
     rows = suite.select_rows(["trap_v", "trap_l", "inside_u", "clutter", "scenario:apf_vs_nf_c",
                               "scenario:single_robot", "trap3d_u", "scenario:sphere3d_single"])  # fmt: skip
     res = {r["row"]: r["results"] for r in suite.run_suite(policies, rows, 16, baselines=("zero",))["rows"]}
@@ -433,7 +434,9 @@ def test_shipped_imitation_models_free_held_out_traps_and_keep_easy_cases():
     for row in ("clutter", "scenario:apf_vs_nf_c", "scenario:single_robot"):
         assert res[row]["mix_dagger"]["success"] >= res[row]["zero"]["success"] == 1.0, res[row]
     assert res["trap3d_u"]["zero"]["success"] == 0.0 and res["trap3d_u"]["cup3d"]["success"] >= 0.45
-    assert res["scenario:sphere3d_single"]["cup3d"]["success"] == 1.0
+    assert res["trap3d_u"]["cup3d_sym_sw9"]["success"] >= 0.8
+    for model in ("cup3d", "cup3d_sym_sw9"):
+        assert res["scenario:sphere3d_single"][model]["success"] == 1.0, model
     assert "refused" in res["trap3d_u"]["mix_dagger"] and "refused" in res["trap_v"]["cup3d"]
 
 

@@ -315,9 +315,10 @@ def _point_kernel_for(d: int):
     the body both compiled kernels share."""
 
     @jit.kernel
-    def point(pt, wo, sc, sr, bc, bh, brot, pv, closest, sd, diff, local, clamped, local_cp):  # pragma: no cover
-        # pt (d,) one point; obstacle arrays (Wo, ...) read at world wo; closest (M, d), sd (M,) its rows; the
-        # last four: scratch (d,).
+    def point(pt, wo, sc, sr, bc, bh, brot, pv, closest, sd, scratch):  # pragma: no cover - compiled
+        # pt (d,) one point; obstacle arrays (Wo, ...) read at world wo; closest (M, d), sd (M,) its rows;
+        # scratch (4, d).
+        diff, local, clamped, local_cp = scratch[0], scratch[1], scratch[2], scratch[3]
         ms, mb, mp, nv = sr.shape[1], bh.shape[1], pv.shape[1], pv.shape[2]
         for m in range(ms):
             s = 0.0
@@ -407,14 +408,11 @@ def _closest_kernel_for(d: int):
     def kernel(q, sc, sr, bc, bh, brot, pv, closest, sd):  # pragma: no cover - compiled
         # q (W, P, d); obstacle arrays (Wo, ...) with Wo = W, or 1 for one layout shared by all W.
         W, P = q.shape[0], q.shape[1]
-        diff = np.empty(d)
-        local = np.empty(d)
-        clamped = np.empty(d)
-        local_cp = np.empty(d)
+        scratch = np.empty((4, d))
         for w in range(W):
             wo = w if sr.shape[0] > 1 else 0
             for p in range(P):
-                point(q[w, p], wo, sc, sr, bc, bh, brot, pv, closest[w, p], sd[w, p], diff, local, clamped, local_cp)
+                point(q[w, p], wo, sc, sr, bc, bh, brot, pv, closest[w, p], sd[w, p], scratch)
 
     return kernel
 
@@ -428,13 +426,7 @@ def _trace_kernel_for(d: int):
         # origin, direction (W, P, d); limit, t_out (W, P); obstacles as in the closest-point kernel.
         W, P = origin.shape[0], origin.shape[1]
         m = sr.shape[1] + bh.shape[1] + pv.shape[1]
-        x = np.empty(d)
-        closest = np.empty((m, d))
-        sd = np.empty(m)
-        diff = np.empty(d)
-        local = np.empty(d)
-        clamped = np.empty(d)
-        local_cp = np.empty(d)
+        x, closest, sd, scratch = np.empty(d), np.empty((m, d)), np.empty(m), np.empty((4, d))
         for w in range(W):
             wo = w if sr.shape[0] > 1 else 0
             for p in range(P):
@@ -442,7 +434,7 @@ def _trace_kernel_for(d: int):
                 for _ in range(steps):
                     for k in range(d):
                         x[k] = origin[w, p, k] + t * direction[w, p, k]
-                    point(x, wo, sc, sr, bc, bh, brot, pv, closest, sd, diff, local, clamped, local_cp)
+                    point(x, wo, sc, sr, bc, bh, brot, pv, closest, sd, scratch)
                     nearest = sd[0]
                     for j in range(1, m):
                         nearest = min(nearest, sd[j])

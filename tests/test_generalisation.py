@@ -129,8 +129,8 @@ def test_observation_is_invariant_to_turning_the_world():
     fb.reset(b)
     for _ in range(15):
         np.testing.assert_allclose(fa.features(a), fb.features(b), atol=2e-4)
-        ua = ResidualObserver.to_world(a, np.array([[[0.5, 0.3]]]))
-        ub = ResidualObserver.to_world(b, np.array([[[0.5, 0.3]]]))
+        ua = fa.to_world(a, np.array([[[0.5, 0.3]]]))
+        ub = fb.to_world(b, np.array([[[0.5, 0.3]]]))
         np.testing.assert_allclose(ua[0, 0] @ rot.T, ub[0, 0], atol=1e-9)
         a.step(ua)
         b.step(ub)

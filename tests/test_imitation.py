@@ -76,7 +76,8 @@ def test_imitation_config_is_checked_and_named():
            ({"shortfall_axis": "side"}, "imitation.shortfall_axis.*'side'"),
            ({"stall_weight": 0.5}, "imitation.stall_weight.*0.5"), ({"stall_distance": 0}, "imitation.stall_distance"),
            ({"stall_clear": -1.0}, "imitation.stall_clear"), ({"still_speed": -0.1}, "imitation.still_speed"),
-           ({"symmetry": "ball"}, "imitation.symmetry.*'ball'")]  # fmt: skip
+           ({"symmetry": "ball"}, "imitation.symmetry.*'ball'"), ({"mode_kappa": 0.0}, "imitation.mode_kappa"),
+           ({"loss": "mode", "shortfall_weight": 9.0}, "loss = 'mode' fits directions.*shortfall_weight")]  # fmt: skip
     for changes, match in bad:
         with pytest.raises(ValueError, match=match):
             ImitationSection(teacher="shortest", **changes)

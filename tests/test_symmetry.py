@@ -12,7 +12,7 @@ from swarm_env.spaces import ObservationLayout
 from training import families
 from training.imitation import ImitationSection
 from training.observation import ObserverConfig
-from training.symmetry import Turns, cube_turns, signed_permutations
+from training.symmetry import Turns, cube_turns, mirror_turns, signed_permutations
 from training.vec_env import SwarmVecEnv
 
 LOW, HIGH = np.zeros(3), np.full(3, 14.0)
@@ -133,3 +133,59 @@ def test_the_turns_refuse_the_residual_observer_and_a_domain_that_is_no_cube():
         cube_turns([SwarmVecEnv(flat, 1)])
     with pytest.raises(ValueError, match="imitation.symmetry must be one of"):
         ImitationSection(teacher="shortest", symmetry="sphere")
+
+
+def _mirror_world(flip: bool) -> ScenarioConfig:
+    """Five agents (four neighbours each), a box wall at an angle and a circle in 2-D, mirrored (y -> 14 - y) when
+    ``flip``; no noise."""
+    fy = (lambda p: (p[0], 14.0 - p[1])) if flip else (lambda p: tuple(p))  # noqa: E731
+    s = -1.0 if flip else 1.0
+    return ScenarioConfig(
+        dim=2,
+        domain_low=(0.0, 0.0),
+        domain_high=(14.0, 14.0),
+        starts=(fy((2.0, 6.0)), fy((2.5, 8.0)), fy((3.5, 5.0)), fy((3.0, 7.0)), fy((1.5, 4.5))),
+        goals=(fy((12.0, 7.5)), fy((11.0, 4.0)), fy((12.0, 10.0)), fy((10.0, 12.0)), fy((12.5, 2.0))),
+        obstacles=(
+            ObstacleSpec("box", center=fy((7.0, 7.0)), half_extents=(0.3, 2.5), angle=s * 0.4),
+            ObstacleSpec("circle", center=fy((9.0, 3.5)), radius=0.8),
+        ),
+        sigma=0.0,
+        agent_repulsion=0.3,
+        sensing_radius=6.0,
+        u_max=1.5,
+        horizon=200,
+    )
+
+
+@pytest.mark.parametrize(
+    "observer", [ObserverConfig(n_rays=12, ray_range=6.0), ObserverConfig(n_rays=7, velocity=False)]
+)
+def test_a_mirrored_world_observes_the_mirrored_goal_frame_observation(observer):
+    """The world mirrored across a line, stepped with the mirrored goal-frame actions, observes at every step the
+    mirror of the plain world's residual observation: the across components flip and the rays reverse."""
+    plain = SwarmVecEnv(_mirror_world(False), 1, observer=observer)
+    mirrored = SwarmVecEnv(_mirror_world(True), 1, observer=observer)
+    turns = mirror_turns([plain])
+    assert len(turns) == 2
+    obs, obs_m = plain.reset(), mirrored.reset()
+    rng = np.random.default_rng(3)
+    one = np.ones(5, np.intp)
+    for _ in range(80):
+        np.testing.assert_allclose(obs_m, turns.observations(obs, one), atol=2e-5)
+        np.testing.assert_array_equal(turns.observations(obs, 0 * one), obs)
+        a = rng.uniform(-1.5, 1.5, (5, 2)).astype(np.float32)
+        obs = plain.step(a)[0]
+        obs_m = mirrored.step(turns.actions(a, one))[0]
+    assert np.linalg.norm(plain.sim.pos[0, 0] - np.array([2.0, 6.0])) > 1.0  # the agents moved
+
+
+def test_the_mirror_refuses_the_world_frame_observation_and_the_heading_block():
+    cfg, sampler = families.make_family("trap_U")
+    with pytest.raises(ValueError, match="needs the residual observer's goal frame"):
+        mirror_turns([SwarmVecEnv(cfg, 1, sampler=sampler)])
+    with pytest.raises(ValueError, match="observer.heading"):
+        mirror_turns([SwarmVecEnv(cfg, 1, sampler=sampler, observer=ObserverConfig(n_rays=8, heading=True))])
+    envs = [SwarmVecEnv(cfg, 1, sampler=sampler, observer=ObserverConfig(n_rays=n)) for n in (8, 16)]
+    with pytest.raises(ValueError, match="observers differ"):
+        mirror_turns(envs)

@@ -37,6 +37,11 @@ def _actor(policy_path: str) -> Any:
     actor = getattr(load(policy_path), "actor", None)
     if actor is None:
         raise ValueError(f"{policy_path}: not a model trained with the residual observer")
+    if actor.config.action != "residual":
+        raise ValueError(
+            f"{policy_path}: its outputs are directions of travel (observer.action = {actor.config.action!r}), "
+            "not pushes: the probe compares pushes with the teacher's"
+        )
     return actor
 
 

@@ -30,14 +30,14 @@ from numpy.typing import NDArray
 from swarm_env.neighbors import k_nearest
 from swarm_env.validation import require_choice, require_int, require_positive
 from training.shortest_path import ShortestPathFollower
-from training.symmetry import SYMMETRIES, Turns, cube_turns
+from training.symmetry import SYMMETRIES, Turns, symmetry_turns
 from training.vec_env import SwarmVecEnv
 
 log = logging.getLogger("training.train")
 
 TEACHERS = ("", "shortest")
 #: Regression losses of the student's mean on the teacher's labels.
-LOSSES = ("mse", "l1")
+LOSSES = ("mse", "l1", "mode")
 #: Along what the shortfall is measured: the teacher's label, or its direction of travel (field + label).
 SHORTFALL_AXES = ("label", "travel")
 
@@ -71,7 +71,13 @@ class ImitationSection:
     #: cannot tell two labels apart (which side of a trap, sidestep now or later), the mean is a weaker push than
     #: either, and the field then carries the agent in; the median keeps the push of the majority (measured no
     #: better: README, "Why the student pushes too weakly").
+    #: ``mode`` (for directions, ``observer.action = "path"``): ``1 - exp(mode_kappa (cos - 1))`` of the angle
+    #: between the output and the label, plus a tenth of the output's squared distance from unit length. Its
+    #: minimiser is the labels' dominant direction (a kernel density's mode), not their mean: where labels split
+    #: between the two ways round a trap, the mean is "back against the field", the mode one of the ways.
     loss: str = "mse"
+    #: Concentration of the ``mode`` loss's kernel: about 1 / kappa rad^2 of angular spread (4: some 30 degrees).
+    mode_kappa: float = 4.0
     #: Spread of a slowly varying disturbance added to every executed action during the rollouts (the labels stay
     #: the teacher's), as a fraction of the action bound; 0: none. A student that sees its own displacement
     #: history can learn to repeat its last push (the teacher's pushes change slowly); under the disturbance the
@@ -107,7 +113,8 @@ class ImitationSection:
     still_speed: float = 0.0
     #: ``cube``: each fitted batch turns every sample by a random signed permutation of the axes (observation
     #: and label alike, ``training.symmetry``), so a label learned in one orientation teaches all of them; for
-    #: the env's own world-frame observation in a cube-shaped domain (the 3-D residual). ``""``: none.
+    #: the env's own world-frame observation in a cube-shaped domain (the 3-D residual). ``mirror``: the same with
+    #: the mirror across the goal direction, for the residual observer's goal frame (2-D). ``""``: none.
     symmetry: str = ""
 
     @property
@@ -118,6 +125,12 @@ class ImitationSection:
     def __post_init__(self) -> None:
         require_choice("imitation.teacher", self.teacher, TEACHERS)
         require_choice("imitation.loss", self.loss, LOSSES)
+        require_positive("imitation.mode_kappa", self.mode_kappa)
+        if self.loss == "mode" and self.shortfall_weight != 1.0:
+            raise ValueError(
+                f"imitation.loss = 'mode' fits directions, where a shortfall has no meaning: shortfall_weight "
+                f"must be 1, got {self.shortfall_weight!r}"
+            )
         require_choice("imitation.shortfall_axis", self.shortfall_axis, SHORTFALL_AXES)
         require_choice("imitation.symmetry", self.symmetry, SYMMETRIES)
         for name in ("iterations", "steps_per_iteration", "epochs", "batch_size", "max_samples"):
@@ -166,8 +179,13 @@ class Teacher:
         return v if observer is None else observer.to_goal_frame(self.env.sim, v)
 
     def labels(self) -> NDArray[np.float32]:
-        """The teacher's residual of every slot ``(B N, dim)`` as the policy's action, within the action box."""
-        a = self._action_frame(self.follower.act_sim(self.env.sim))
+        """The teacher's residual of every slot ``(B N, dim)`` as the policy's action, within the action box; with
+        the observer's ``action = "path"``, its unit direction of travel."""
+        observer, sim = self.env.observer, self.env.sim
+        if observer is not None and observer.config.action == "path":
+            a = self._action_frame(self.follower.direction(sim))
+        else:
+            a = self._action_frame(self.follower.act_sim(sim))
         bound = float(self.env.action_space.high[0])
         return np.clip(a, -bound, bound).reshape(-1, self.env.sim.dim).astype(np.float32)
 
@@ -213,7 +231,9 @@ def imitate(model: Any, venv: Any, cfg: ImitationSection, seed: int) -> list[dic
     venv.seed(seed)
     obs = venv.reset()
     envs = sub_envs(venv)
-    turns = cube_turns(envs) if cfg.symmetry else None
+    turns = symmetry_turns(cfg.symmetry, envs)
+    if cfg.loss == "mode" and any(env.observer is None or env.observer.config.action != "path" for env in envs):
+        raise ValueError("imitation.loss = 'mode' fits directions: it needs the residual observer's action = 'path'")
     teachers = [Teacher(env, cfg.margin, cfg.replan_every) for env in envs]
     params = [*policy.features_extractor.parameters(), *policy.mlp_extractor.policy_net.parameters()]
     params += list(policy.action_net.parameters())
@@ -386,8 +406,15 @@ def _regress(policy: Any, optim: Any, x: NDArray[np.float32], y: NDArray[np.floa
                 yb = th.gather(yb, 1, maps["act_index"][g]) * maps["act_sign"][g]
                 if axis is not None:
                     axis = th.gather(axis, 1, maps["act_index"][g]) * maps["act_sign"][g]
-            err = policy_mean(policy, xb) - yb
-            loss = _batch_loss(err, cfg, axis) if wt is None else th.mean(wt[batch] * _label_loss(err, cfg, axis))
+            pred = policy_mean(policy, xb)
+            err = pred - yb
+            if cfg.loss == "mode":
+                each = _mode_loss(pred, yb, cfg.mode_kappa)
+                loss = th.mean(each) if wt is None else th.mean(wt[batch] * each)
+            elif wt is None:
+                loss = _batch_loss(err, cfg, axis)
+            else:
+                loss = th.mean(wt[batch] * _label_loss(err, cfg, axis))
             optim.zero_grad()
             loss.backward()
             optim.step()
@@ -395,6 +422,15 @@ def _regress(policy: Any, optim: Any, x: NDArray[np.float32], y: NDArray[np.floa
             count += len(batch)
     policy.set_training_mode(False)
     return loss_sum / max(count, 1)
+
+
+def _mode_loss(pred: Any, label: Any, kappa: float) -> Any:
+    """Each label's ``mode`` loss ``(M,)`` (``ImitationSection.loss``) for outputs and unit labels ``(M, dim)``."""
+    import torch as th
+
+    norm = th.linalg.norm(pred, dim=-1)
+    cos = th.sum(pred * label, dim=-1) / norm.clamp_min(1e-6)
+    return 1.0 - th.exp(kappa * (cos - 1.0)) + 0.1 * (norm - 1.0) ** 2
 
 
 def _shortfall(err: Any, axis: Any) -> Any:

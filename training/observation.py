@@ -21,6 +21,13 @@ the world's rotation, and its action is read in the same frame (``to_world``): `
 The action box ``|u_x|, |u_y| <= u_max`` is fixed in the world, though: its corners, the largest pushes
 (``sqrt 2 u_max``), lie at directions the goal frame cannot see. The ``heading`` block shows them, at the
 price of invariance to turning the world (it is off by default).
+
+``action`` says what the policy's two outputs are. ``residual`` (the default): the residual ``u`` itself, in the
+goal frame. ``path``: a direction to travel, in the goal frame, which ``to_world`` normalises and turns into the
+residual by the shortest-path teacher's rule (``training.path_residual``): make up the speed along it that
+the field does not give, cancel the field across it. A student regressing ``u`` on labels that split
+between two ways round an obstacle averages them into "cancel the field", and stands; one that learns the
+direction moves along whatever direction it picks.
 2-D only (the frame's second axis is the goal direction turned by 90 degrees).
 """
 
@@ -36,7 +43,8 @@ from numpy.typing import NDArray
 from swarm_env.geometry import free_distance
 from swarm_env.neighbors import k_nearest
 from swarm_env.sim import SwarmSim
-from swarm_env.validation import require_int, require_positive
+from swarm_env.validation import require_choice, require_int, require_positive
+from training.path_residual import path_residual
 
 Array = NDArray[np.float64]
 
@@ -46,6 +54,8 @@ _TRACE_STEPS = 12
 _PARKED_SEEN = 8
 #: Columns of the velocity block, where it is on: after the goal (2) and field (3) blocks.
 VELOCITY_COLUMNS = slice(5, 7)
+#: What the policy's outputs are (module doc): the residual itself, or a direction of travel.
+ACTIONS = ("residual", "path")
 
 
 @dataclass(frozen=True)
@@ -66,8 +76,11 @@ class ObserverConfig:
     #: The agent's own velocity. A single integrator's velocity is the field plus the last push (and noise): it
     #: tells the policy its previous action, not its state.
     velocity: bool = True
+    #: The policy's outputs: ``residual`` (u in the goal frame) or ``path`` (a direction of travel, module doc).
+    action: str = "residual"
 
     def __post_init__(self) -> None:
+        require_choice("observer.action", self.action, ACTIONS)
         require_int("observer.n_rays", self.n_rays)
         require_positive("observer.ray_range", self.ray_range)
         lags = tuple(self.lags)
@@ -263,9 +276,14 @@ class ResidualObserver:
         _, e, e_perp = goal_frame(sim.pos, sim.goal)
         return _in_frame(u, e, e_perp)
 
-    @staticmethod
-    def to_world(sim: SwarmSim, a: Array) -> Array:
-        """Actions ``(B, N, 2)`` read in the goal frame, as world residuals clipped to ``+-u_max`` per axis."""
+    def to_world(self, sim: SwarmSim, a: Array) -> Array:
+        """Actions ``(B, N, 2)`` read in the goal frame, as world residuals within ``+-u_max`` per axis: the
+        residual turned to the world, or with ``action = "path"`` the path rule on the normalised direction
+        (a zero direction is the goal's)."""
         _, e, e_perp = goal_frame(sim.pos, sim.goal)
         u = a[..., :1] * e + a[..., 1:] * e_perp
+        if self.config.action == "path":
+            norm = np.sqrt(np.sum(u * u, axis=-1, keepdims=True))
+            s = np.where(norm > 1e-6, u / np.maximum(norm, 1e-6), e)
+            return path_residual(sim, s)
         return np.clip(u, -sim.config.u_max, sim.config.u_max)

@@ -28,10 +28,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from swarm_env.fields.swarm import agent_repulsion_force
 from swarm_env.geometry import free_distance
 from swarm_env.validation import require_int, require_positive
 from training.geodesic import GeodesicMaps
+from training.path_residual import AGREE, path_residual
 
 Obs = dict[str, NDArray[np.float32]]
 Array = NDArray[np.float64]
@@ -69,7 +69,7 @@ class ShortestPathFollower:
         margin: float = 0.4,
         direct: float = 0.6,
         cell_3d: float = 0.25,
-        agree: float = 0.85,
+        agree: float = AGREE,
         replan_every: int = 10,
     ) -> None:
         require_positive("shortest-path cell", cell)
@@ -125,7 +125,13 @@ class ShortestPathFollower:
         self.maps.update(worlds, sim.obstacles, sim.goal, sim.area_half, discs, cfg.agent_radius)
 
     def act_sim(self, sim: Any) -> Array:
-        """Residuals ``(B, N, dim)`` for every agent of ``sim``."""
+        """Residuals ``(B, N, dim)`` for every agent of ``sim``: the path rule (``training.path_residual``) on
+        ``direction(sim)``."""
+        return path_residual(sim, self.direction(sim), self.agree, parked_push=bool(self.replan_every))
+
+    def direction(self, sim: Any) -> Array:
+        """Unit directions ``(B, N, dim)`` of the shortest paths from every agent of ``sim`` (once per step: it
+        rebuilds the maps round agents parked since the last call)."""
         cfg, pos, goal = sim.config, sim.pos, sim.goal
         if cfg.arrived_repel and sim.N > 1 and (cfg.target_area is not None or self.replan_every):
             fresh = np.any(sim.arrived & ~self._parked, axis=1)
@@ -154,31 +160,7 @@ class ShortestPathFollower:
         straight = (dist < self.direct) | (np.linalg.norm(descent, axis=-1) < 1e-9) | self._in_sight(sim, dist)
         s = np.where(straight[..., None], to_goal, descent)
         s = s / np.maximum(np.linalg.norm(s, axis=-1, keepdims=True), 1e-12)
-        speed = np.minimum(cfg.speed_cap, 0.8 * dist / cfg.dt)
-        v = s * speed[..., None]
-        force = sim.force
-        # The field's own part and the push of parked agents (stationary obstacles like the walls); the repulsion
-        # between moving agents is left to act.
-        own = force
-        if sim.N > 1 and cfg.agent_repulsion > 0:
-            own = sim.field.force(pos, goal, geometry=sim._geometry())  # the step's one obstacle evaluation
-            parked = sim.arrived & cfg.arrived_repel
-            if self.replan_every and cfg.target_area is None and parked.any():
-                own = own + agent_repulsion_force(
-                    pos, parked, cfg.agent_repulsion, cfg.agent_influence, cfg.agent_radius, sim._agent_pairs()
-                )
-        along = np.sum(own * s, axis=-1)
-        across = own - along[..., None] * s
-        # Make up the speed along s that the field does not give, and cancel the field across s; never brake a
-        # field that already pushes along the path.
-        # Where the field already heads along the path (cosine above ``agree``), its sideways part is left alone
-        # (phased in over 0.1 of cosine): cancelling it there only bends paths the field would finish by itself.
-        cos = along / np.maximum(np.linalg.norm(own, axis=-1), 1e-9)
-        cancel = 1.0 - np.clip((cos - self.agree) / 0.1, 0.0, 1.0)[..., None]
-        u = np.clip(np.maximum(speed - along, 0.0)[..., None] * s - cancel * across, -cfg.u_max, cfg.u_max)
-        push = cfg.u_max * s / np.maximum(np.max(np.abs(s), axis=-1, keepdims=True), 1e-12)
-        stuck = np.sum((force + u) * s, axis=-1) < 0.25 * np.linalg.norm(v, axis=-1)
-        return np.where(stuck[..., None], push, u)
+        return s
 
     def _in_sight(self, sim: Any, dist: Array) -> NDArray[np.bool_]:
         """Agents ``(B, N)`` whose straight segment to the goal keeps the map's clearance from every obstacle (by

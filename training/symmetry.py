@@ -7,6 +7,10 @@ own observation (the scaled position, the velocity, the offset to the goal, the 
 and obstacle offsets) turns with it, the masks do not, and the residual turns as a vector. A label learned in
 one orientation is then a label in all ``2^d d!`` of them (48 in 3-D): the 3-D residual, which reads
 world-frame vectors (the residual observer's goal frame is 2-D only), learns them from each of its samples.
+
+The goal frame of the residual observer (``training.observation``) takes rotations out but not reflections:
+mirroring the world across the line from the agent to its goal flips every across-the-goal component and
+reverses the range scan's ray order. ``mirror`` turns the observer's samples by that group of two.
 """
 
 from __future__ import annotations
@@ -19,9 +23,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from swarm_env.spaces import ObservationLayout
+from training.observation import VELOCITY_COLUMNS, ObserverConfig
 
-#: Choices of ``imitation.symmetry``: none, or the cube's signed axis permutations.
-SYMMETRIES = ("", "cube")
+#: Choices of ``imitation.symmetry``: none, the cube's signed axis permutations (the env's own observation),
+#: or the mirror across the goal direction (the residual observer's goal frame).
+SYMMETRIES = ("", "cube", "mirror")
 
 
 def signed_permutations(dim: int) -> tuple[NDArray[np.intp], NDArray[np.float32]]:
@@ -63,6 +69,28 @@ class Turns:
             obs_sign[:, start : start + layout.dim] = sign
         return cls(obs_index, obs_sign, perm, sign)
 
+    @classmethod
+    def mirror(cls, config: ObserverConfig) -> Turns:
+        """The identity and the mirror across the goal direction for the residual observer ``config``: the
+        across components (odd columns of each 2-vector) flip, ray ``k`` swaps with ray ``-k``."""
+        size = config.obs_dim
+        index = np.tile(np.arange(size), (2, 1))
+        sign = np.ones((2, size), np.float32)
+        across = [3] + ([VELOCITY_COLUMNS.start + 1] if config.velocity else [])
+        blocks = config.blocks()
+        if "rays" in blocks:
+            rays = blocks["rays"]
+            index[1, rays] = rays.start + (-np.arange(config.n_rays)) % config.n_rays
+        if "history" in blocks:
+            across += list(range(blocks["history"].start + 1, blocks["history"].stop - 1, 2))
+        if "neighbors" in blocks:
+            start = blocks["neighbors"].start
+            across += list(range(start + 1, start + 2 * config.k_neighbors, 2))
+        sign[1, across] = -1.0
+        act_index = np.tile(np.arange(2), (2, 1))
+        act_sign = np.array([[1.0, 1.0], [1.0, -1.0]], np.float32)
+        return cls(index, sign, act_index, act_sign)
+
     def __len__(self) -> int:
         return len(self.act_index)
 
@@ -79,6 +107,37 @@ class Turns:
         import torch as th
 
         return {name: th.as_tensor(getattr(self, name)) for name in ("obs_index", "obs_sign", "act_index", "act_sign")}
+
+
+def symmetry_turns(name: str, envs: list[Any]) -> Turns | None:
+    """The turns of ``imitation.symmetry`` ``name`` for ``envs`` (None for ``""``)."""
+    if name == "cube":
+        return cube_turns(envs)
+    if name == "mirror":
+        return mirror_turns(envs)
+    return None
+
+
+def mirror_turns(envs: list[Any]) -> Turns:
+    """The mirror of the residual observer shared by ``envs``; a ValueError where there is none to mirror: no
+    observer, the ``heading`` block (the world's axes break the mirror), observers that differ."""
+    configs = set()
+    for env in envs:
+        if env.observer is None:
+            raise ValueError(
+                "imitation.symmetry = 'mirror' needs the residual observer's goal frame (env.observer); the env's "
+                "own world-frame observation turns by imitation.symmetry = 'cube'"
+            )
+        config = env.observer.config
+        if config.heading:
+            raise ValueError(
+                "imitation.symmetry = 'mirror': observer.heading shows the world's axes, which the mirror does not "
+                "turn; switch it off"
+            )
+        configs.add(config)
+    if len(configs) != 1:
+        raise ValueError(f"imitation.symmetry: the envs' observers differ: {sorted(map(str, configs))}")
+    return Turns.mirror(configs.pop())
 
 
 def cube_turns(envs: list[Any]) -> Turns:

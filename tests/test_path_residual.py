@@ -1,0 +1,131 @@
+"""The path action (``observer.action = "path"``): a student that outputs a direction of travel acts by the
+shortest-path teacher's own rule, so it never holds itself in place against a field the box can beat."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from training import families
+from training.imitation import Teacher
+from training.observation import ObserverConfig, goal_frame
+from training.path_residual import path_residual
+from training.shortest_path import ShortestPathFollower
+from training.vec_env import SwarmVecEnv
+
+PATH = ObserverConfig(n_rays=8, ray_range=6.0, action="path")
+
+
+def _env(family: str, n_worlds: int = 6, observer: ObserverConfig = PATH, **overrides) -> SwarmVecEnv:
+    cfg, sampler = families.make_family(family, **overrides)
+    env = SwarmVecEnv(cfg, n_worlds, sampler=sampler, observer=observer, grid_cell=0.25)
+    env.seed(4)
+    env.reset()
+    return env
+
+
+@pytest.mark.parametrize("family", ["trap_U", "swarm_own"])
+def test_the_teachers_direction_as_the_policys_output_is_the_teachers_residual(family):
+    """Stepped by its teacher's goal-frame directions (the labels), the path-action env applies exactly the residual
+    the teacher's own act_sim gives, step after step, one agent or a swarm with repulsion."""
+    env = _env(family)
+    teacher = Teacher(env, margin=0.2, replan_every=0)
+    reference = ShortestPathFollower(margin=0.2, replan_every=0)
+    reference.reset_sim(env.sim)
+    bound = float(env.action_space.high[0])
+    for _ in range(40):
+        labels = teacher.labels()
+        np.testing.assert_allclose(np.linalg.norm(labels, axis=-1), 1.0, atol=1e-6)  # unit directions
+        u = env.observer.to_world(env.sim, labels.reshape(env.B, env.N, 2).astype(float))
+        expected = np.clip(reference.act_sim(env.sim), -env.sim.config.u_max, env.sim.config.u_max)
+        np.testing.assert_allclose(u, expected, atol=1e-5)
+        assert bound >= 1.0
+        env.step(labels)
+
+
+def test_whatever_direction_it_picks_the_agent_moves_along_it_where_the_box_beats_the_field():
+    """For every output direction, the drift F + u advances along the chosen direction wherever the field is
+    weaker than the box; the residual action's "cancel the field" output, the imitated students' stall,
+    leaves the same agents standing."""
+    env = _env("trap_L", n_worlds=32, u_max=2.0)
+    sim, rng = env.sim, np.random.default_rng(0)
+    for _ in range(5):
+        env.step(rng.uniform(-1, 1, (env.num_envs, 2)).astype(np.float32))
+        a = rng.normal(size=(env.B, env.N, 2))
+        u = env.observer.to_world(sim, a)
+        assert np.all(np.abs(u) <= sim.config.u_max + 1e-9)
+        _, e, e_perp = goal_frame(sim.pos, sim.goal)
+        s = a[..., :1] * e + a[..., 1:] * e_perp
+        s /= np.linalg.norm(s, axis=-1, keepdims=True)
+        weak = np.max(np.abs(sim.force), axis=-1) < sim.config.u_max
+        drift = np.sum((sim.force + u) * s, axis=-1)
+        assert weak.sum() > 20
+        assert np.all(drift[weak] > 0.0), drift[weak].min()
+    stand = np.clip(-sim.force, -sim.config.u_max, sim.config.u_max)
+    assert np.allclose((sim.force + stand)[weak], 0.0)
+
+
+def test_the_rule_never_brakes_a_field_already_heading_along_the_path():
+    """Where the chosen direction is the field's and the field is at least the wanted speed, the residual is zero:
+    the path action stays out of the field's way where the field works."""
+    env = _env("clutter", n_worlds=8)
+    sim = env.sim
+    f = sim.force
+    s = f / np.linalg.norm(f, axis=-1, keepdims=True)
+    speed = np.minimum(sim.config.speed_cap, 0.8 * np.linalg.norm(sim.goal - sim.pos, axis=-1) / sim.config.dt)
+    fast = np.linalg.norm(f, axis=-1) >= speed
+    u = path_residual(sim, s)
+    np.testing.assert_allclose(u[fast], 0.0, atol=1e-12)
+    assert fast.any()
+
+
+def test_observer_action_is_checked_and_travels_with_the_observer_settings():
+    with pytest.raises(ValueError, match="observer.action must be one of .*'push'"):
+        ObserverConfig(action="push")
+    assert ObserverConfig(**PATH.to_mapping()).action == "path"
+    assert ObserverConfig().action == "residual"
+
+
+def _fit_direction(loss: str, labels: np.ndarray, steps: int = 400) -> np.ndarray:
+    """The one output vector minimising ``loss`` over ``labels`` ``(M, 2)`` by Adam (``mode``: the imitation's
+    direction loss; ``mse``: the squared error)."""
+    import torch as th
+
+    from training.imitation import _mode_loss
+
+    th.manual_seed(0)
+    out = th.nn.Parameter(th.tensor([[0.3, -0.1]]))
+    y = th.as_tensor(labels, dtype=th.float32)
+    optim = th.optim.Adam([out], lr=0.05)
+    for _ in range(steps):
+        pred = out.expand(len(y), 2)
+        value = th.mean(_mode_loss(pred, y, 4.0)) if loss == "mode" else th.mean((pred - y) ** 2)
+        optim.zero_grad()
+        value.backward()
+        optim.step()
+    return out.detach().numpy()[0]
+
+
+def test_the_mode_loss_picks_one_way_round_where_the_mean_points_back_against_the_field():
+    """Labels split 60 / 40 between two ways round a trap, 80 degrees either side of straight back: the squared
+    error's answer is their mean, a short vector pointing back (the stall's direction); the mode loss ends on
+    one of the two ways, and it ranks the majority's way best and the mean's direction worst."""
+    import torch as th
+
+    from training.imitation import _mode_loss
+
+    back = np.pi
+    angles = np.r_[np.full(60, back - np.radians(80)), np.full(40, back + np.radians(80))]
+    labels = np.stack([np.cos(angles), np.sin(angles)], axis=-1)
+    mean = _fit_direction("mse", labels)
+    mode = _fit_direction("mode", labels)
+    assert np.linalg.norm(mean) < 0.4 and mean[0] < 0  # short, and pointing back
+    ways = np.array([labels[0], labels[-1]])
+    assert np.max(ways @ mode) / np.linalg.norm(mode) > 0.999
+    assert abs(np.linalg.norm(mode) - 1.0) < 0.05
+
+    def total(direction):
+        d = th.as_tensor(np.broadcast_to(direction, labels.shape).copy(), dtype=th.float32)
+        return float(th.mean(_mode_loss(d, th.as_tensor(labels, dtype=th.float32), 4.0)))
+
+    assert total(ways[0]) < total(ways[1]) < total(mean / np.linalg.norm(mean))

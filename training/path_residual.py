@@ -1,0 +1,59 @@
+"""The residual that moves an agent along a path direction: the shortest-path teacher's control rule.
+
+Given a unit direction ``s`` to travel, the agent wants the speed ``v = min(speed_cap, 0.8 d / dt)`` along it.
+On the field's own force F (the inter-agent repulsion is left to act) the residual is
+``u = clip(max(v - F.s, 0) s - c F_perp, -u_max, u_max)``: it makes up the speed along ``s`` that the field
+does not give and cancels the field across ``s``, where ``c`` falls from 1 to 0 as the field's cosine to ``s``
+rises past ``agree`` (there the field already heads along the path and its sideways part is left alone).
+Where that clipped drift would not advance along ``s``, the residual is the box's largest push along ``s``.
+
+The teacher (``training.shortest_path``) takes ``s`` from its distance maps; a student with
+``observer.action = "path"`` (``training.observation``) learns ``s`` and acts by the same rule, so it never
+holds itself against the field: whatever direction it picks, it moves along it as fast as the box allows.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from swarm_env.fields.swarm import agent_repulsion_force
+
+Array = NDArray[np.float64]
+
+#: The field's cosine to the path above which its sideways part is left alone (about 30 degrees).
+AGREE = 0.85
+
+
+def path_residual(sim: Any, s: Array, agree: float = AGREE, parked_push: bool = False) -> Array:
+    """Residuals ``(B, N, dim)`` (m/s, within ``+-u_max``) that move the agents of ``sim`` along the unit
+    directions ``s`` ``(B, N, dim)`` (module doc); ``parked_push``: the push of agents parked at point goals
+    counts as the field's own (a teacher that plans round them)."""
+    cfg, pos, goal = sim.config, sim.pos, sim.goal
+    dist = np.linalg.norm(goal - pos, axis=-1)
+    speed = np.minimum(cfg.speed_cap, 0.8 * dist / cfg.dt)
+    v = s * speed[..., None]
+    force = sim.force
+    # The field's own part and the push of parked agents (stationary obstacles like the walls); the repulsion
+    # between moving agents is left to act.
+    own = force
+    if sim.N > 1 and cfg.agent_repulsion > 0:
+        own = sim.field.force(pos, goal, geometry=sim._geometry())  # the step's one obstacle evaluation
+        parked = sim.arrived & cfg.arrived_repel
+        if parked_push and cfg.target_area is None and parked.any():
+            own = own + agent_repulsion_force(
+                pos, parked, cfg.agent_repulsion, cfg.agent_influence, cfg.agent_radius, sim._agent_pairs()
+            )
+    along = np.sum(own * s, axis=-1)
+    across = own - along[..., None] * s
+    # Never brake a field that already pushes along the path; where it heads along the path (cosine above
+    # ``agree``), its sideways part is left alone (phased in over 0.1 of cosine): cancelling it there only
+    # bends paths the field would finish by itself.
+    cos = along / np.maximum(np.linalg.norm(own, axis=-1), 1e-9)
+    cancel = 1.0 - np.clip((cos - agree) / 0.1, 0.0, 1.0)[..., None]
+    u = np.clip(np.maximum(speed - along, 0.0)[..., None] * s - cancel * across, -cfg.u_max, cfg.u_max)
+    push = cfg.u_max * s / np.maximum(np.max(np.abs(s), axis=-1, keepdims=True), 1e-12)
+    stuck = np.sum((force + u) * s, axis=-1) < 0.25 * np.linalg.norm(v, axis=-1)
+    return np.where(stuck[..., None], push, u)

@@ -109,6 +109,19 @@ def test_imitation_config_is_checked_and_named():
         assert variant.env == cup3d.env and variant.ppo == cup3d.ppo and variant.train == cup3d.train, name
     novel = train_config.load_config(configs / "mix_dagger_novel.toml")
     assert novel.env.observer == {**v2.env.observer, "velocity": False}
+    # The path action's variants of the shipped config: the observer's action (and the shortfall it makes
+    # meaningless), then the mode loss; and the mirror, the shipped config with one change.
+    path = train_config.load_config(configs / "mix_dagger_path.toml")
+    assert path.env == dataclasses.replace(shipped.env, observer={**shipped.env.observer, "action": "path"})
+    assert path.imitation == dataclasses.replace(shipped.imitation, shortfall_weight=1.0)
+    path_mode = train_config.load_config(configs / "mix_dagger_path_mode.toml")
+    assert path_mode.env == path.env and path_mode.imitation == dataclasses.replace(
+        path.imitation, loss="mode", mode_kappa=8.0
+    )
+    mirror = train_config.load_config(configs / "mix_dagger_mirror.toml")
+    assert mirror.env == shipped.env and mirror.imitation == dataclasses.replace(shipped.imitation, symmetry="mirror")
+    for variant in (path, path_mode, mirror):
+        assert variant.ppo == shipped.ppo and variant.train == shipped.train
     with pytest.raises(ValueError, match="imitation.iterations"):
         train_config.config_from_mapping({"imitation": {"teacher": "shortest", "iterations": 0}})
     with pytest.raises(ValueError, match="total_steps = 0 trains nothing"):

@@ -76,6 +76,7 @@ class Turns:
         size = config.obs_dim
         index = np.tile(np.arange(size), (2, 1))
         sign = np.ones((2, size), np.float32)
+        # Column 3: the field block's across component (goal 0-1, field along / across / magnitude 2-4).
         across = [3] + ([VELOCITY_COLUMNS.start + 1] if config.velocity else [])
         blocks = config.blocks()
         if "rays" in blocks:

@@ -32,14 +32,13 @@ def test_the_teachers_direction_as_the_policys_output_is_the_teachers_residual(f
     teacher = Teacher(env, margin=0.2, replan_every=0)
     reference = ShortestPathFollower(margin=0.2, replan_every=0)
     reference.reset_sim(env.sim)
-    bound = float(env.action_space.high[0])
+    assert float(env.action_space.high[0]) >= 1.0  # a unit direction fits the action box unclipped
     for _ in range(40):
         labels = teacher.labels()
         np.testing.assert_allclose(np.linalg.norm(labels, axis=-1), 1.0, atol=1e-6)  # unit directions
         u = env.observer.to_world(env.sim, labels.reshape(env.B, env.N, 2).astype(float))
         expected = np.clip(reference.act_sim(env.sim), -env.sim.config.u_max, env.sim.config.u_max)
         np.testing.assert_allclose(u, expected, atol=1e-5)
-        assert bound >= 1.0
         env.step(labels)
 
 

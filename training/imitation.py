@@ -20,7 +20,8 @@ from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any
 
@@ -116,6 +117,10 @@ class ImitationSection:
     #: the env's own world-frame observation in a cube-shaped domain (the 3-D residual). ``mirror``: the same with
     #: the mirror across the goal direction, for the residual observer's goal frame (2-D). ``""``: none.
     symmetry: str = ""
+    #: Torch threads of the actor's regression on the labels (the rollouts keep the run's ``train.threads``,
+    #: whose forward passes a second thread changed and slowed); 0: the run's. 2 gave the weights of 1 bit for
+    #: bit on this machine (tests/test_imitation.py), the fit some 1.8 times faster.
+    fit_threads: int = 0
 
     @property
     def shortfall_on_travel(self) -> bool:
@@ -136,6 +141,7 @@ class ImitationSection:
         for name in ("iterations", "steps_per_iteration", "epochs", "batch_size", "max_samples"):
             require_int(f"imitation.{name}", getattr(self, name))
         require_int("imitation.value_rounds", self.value_rounds, minimum=0)
+        require_int("imitation.fit_threads", self.fit_threads, minimum=0)
         require_int("imitation.replan_every", self.replan_every, minimum=0)
         require_positive("imitation.action_noise", self.action_noise, allow_zero=True)
         for name in ("shortfall_weight", "stall_weight"):
@@ -213,6 +219,20 @@ def disturbance_step(noise: NDArray[np.float64], keep: float, spread: float,
     """One step of the Ornstein-Uhlenbeck disturbance ``(M, dim)``: correlation ``keep`` to the last step, stationary
     standard deviation ``spread`` (action units)."""
     return keep * noise + np.sqrt(1.0 - keep * keep) * rng.normal(0.0, spread, noise.shape)
+
+
+@contextmanager
+def torch_threads(threads: int) -> Iterator[None]:
+    """Torch's intra-op threads set to ``threads`` inside the block (0: unchanged), restored after it."""
+    import torch as th
+
+    before = th.get_num_threads()
+    if threads:
+        th.set_num_threads(threads)
+    try:
+        yield
+    finally:
+        th.set_num_threads(before)
 
 
 def policy_mean(policy: Any, obs: Any) -> Any:
@@ -295,7 +315,8 @@ def imitate(model: Any, venv: Any, cfg: ImitationSection, seed: int) -> list[dic
                 group["lr"] = cfg.learning_rate * fraction
             force = None if data_f is None else data_f[:filled]
             weight = None if data_w is None else data_w[:filled]
-            loss = _regress(policy, optim, data_x[:filled], data_y[:filled], cfg, rng, force, weight, turns)
+            with torch_threads(cfg.fit_threads):
+                loss = _regress(policy, optim, data_x[:filled], data_y[:filled], cfg, rng, force, weight, turns)
             rows.append(
                 {
                     "iteration": it,

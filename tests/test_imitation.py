@@ -77,7 +77,8 @@ def test_imitation_config_is_checked_and_named():
            ({"stall_weight": 0.5}, "imitation.stall_weight.*0.5"), ({"stall_distance": 0}, "imitation.stall_distance"),
            ({"stall_clear": -1.0}, "imitation.stall_clear"), ({"still_speed": -0.1}, "imitation.still_speed"),
            ({"symmetry": "ball"}, "imitation.symmetry.*'ball'"), ({"mode_kappa": 0.0}, "imitation.mode_kappa"),
-           ({"loss": "mode", "shortfall_weight": 9.0}, "loss = 'mode' fits directions.*shortfall_weight")]  # fmt: skip
+           ({"loss": "mode", "shortfall_weight": 9.0}, "loss = 'mode' fits directions.*shortfall_weight"),
+           ({"fit_threads": -1}, "imitation.fit_threads.*-1")]  # fmt: skip
     for changes, match in bad:
         with pytest.raises(ValueError, match=match):
             ImitationSection(teacher="shortest", **changes)
@@ -116,7 +117,7 @@ def test_imitation_config_is_checked_and_named():
     assert path.imitation == dataclasses.replace(shipped.imitation, shortfall_weight=1.0)
     path_mode = train_config.load_config(configs / "mix_dagger_path_mode.toml")
     assert path_mode.env == path.env and path_mode.imitation == dataclasses.replace(
-        path.imitation, loss="mode", mode_kappa=8.0
+        path.imitation, loss="mode", mode_kappa=8.0, fit_threads=2
     )
     mirror = train_config.load_config(configs / "mix_dagger_mirror.toml")
     assert mirror.env == shipped.env and mirror.imitation == dataclasses.replace(shipped.imitation, symmetry="mirror")
@@ -295,6 +296,31 @@ def _one_dagger_iteration(**changes) -> dict:
     return imitate(model, env, section, seed=0)[0]
 
 
+def test_a_second_fit_thread_gives_the_same_weights_and_the_rollouts_keep_the_runs_threads():
+    """Two DAgger iterations (the second rolls the student out) fitted with one torch thread or two end on the
+    same weights bit for bit; the run's thread count holds outside the fit."""
+    import torch as th
+    from stable_baselines3 import PPO
+
+    from training.imitation import imitate
+
+    cfg, sampler = families.make_family("trap_U")
+    weights = []
+    before = th.get_num_threads()
+    th.set_num_threads(1)  # the run's threads, as train.threads = 1 sets them
+    for threads in (1, 2):
+        th.manual_seed(0)
+        env = SwarmVecEnv(cfg, 16, sampler=sampler, observer=ObserverConfig(n_rays=8, lags=(5, 10)))
+        model = PPO("MlpPolicy", env, policy_kwargs={"net_arch": [128, 128]}, seed=0, device="cpu")
+        section = ImitationSection(teacher="shortest", iterations=2, steps_per_iteration=120, epochs=2,
+                                   batch_size=1024, value_rounds=0, fit_threads=threads)  # fmt: skip
+        rows = imitate(model, env, section, seed=0)
+        assert th.get_num_threads() == 1 and rows[-1]["samples"] > 3000
+        weights.append({k: v.clone() for k, v in model.policy.state_dict().items()})
+    th.set_num_threads(before)
+    assert all(th.equal(weights[0][k], weights[1][k]) for k in weights[0])
+
+
 def test_dagger_leaves_out_the_labels_of_a_standing_teacher_and_counts_stalls():
     """With ``still_speed``, the labels whose teacher drift (field plus label) is slower are not kept: the same
     teacher-only rollout keeps that share fewer (the cup teacher drives at 1.5-2 m/s, so 1.9 m/s leaves some out).
@@ -436,22 +462,31 @@ def test_shipped_imitation_models_free_held_out_traps_and_keep_easy_cases():
     from training import suite
 
     torch.set_num_threads(1)
-    policies = {"mix_dagger": str(MODELS / "mix_dagger"), "cup3d": str(MODELS / "cup3d_dagger"),
-                "cup3d_sym_sw9": str(MODELS / "cup3d_sym_sw9")}  # fmt: skip
+    students = ("mix_dagger_path_mode", "mix_dagger")
+    policies = {name: str(MODELS / name) for name in (*students, "cup3d_dagger", "cup3d_sym_sw9")}
     rows = suite.select_rows(["trap_v", "trap_l", "inside_u", "clutter", "scenario:apf_vs_nf_c",
-                              "scenario:single_robot", "trap3d_u", "scenario:sphere3d_single"])  # fmt: skip
+                              "scenario:single_robot", "scenario:hpf_escape", "trap3d_u",
+                              "scenario:sphere3d_single"])  # fmt: skip
     res = {r["row"]: r["results"] for r in suite.run_suite(policies, rows, 16, baselines=("zero",))["rows"]}
     for row in ("trap_v", "trap_l", "inside_u"):
-        assert res[row]["zero"]["success"] == 0.0 and res[row]["mix_dagger"]["success"] >= 0.6, res[row]
+        for model in students:
+            assert res[row]["zero"]["success"] == 0.0 and res[row][model]["success"] >= 0.6, (row, model, res[row])
     # single_robot's 0.2 m/s cap (u_max / speed_cap = 5) is far outside training: the saturated input keeps
     # the policy on what it knows (the first shipped student stalled there in every episode).
     for row in ("clutter", "scenario:apf_vs_nf_c", "scenario:single_robot"):
-        assert res[row]["mix_dagger"]["success"] >= res[row]["zero"]["success"] == 1.0, res[row]
-    assert res["trap3d_u"]["zero"]["success"] == 0.0 and res["trap3d_u"]["cup3d"]["success"] >= 0.45
+        for model in students:
+            assert res[row][model]["success"] >= res[row]["zero"]["success"] == 1.0, (row, model, res[row])
+    # hpf_escape's two robots meet head on: the third version stands there with its push cancelling the field
+    # (the next test); the path action, whose push is the teacher's rule on a direction, goes round.
+    escape = res["scenario:hpf_escape"]
+    assert escape["mix_dagger"]["success"] == 0.0 and escape["mix_dagger_path_mode"]["success"] >= 0.9, escape
+    assert res["trap3d_u"]["zero"]["success"] == 0.0 and res["trap3d_u"]["cup3d_dagger"]["success"] >= 0.45
     assert res["trap3d_u"]["cup3d_sym_sw9"]["success"] >= 0.8
-    for model in ("cup3d", "cup3d_sym_sw9"):
+    for model in ("cup3d_dagger", "cup3d_sym_sw9"):
         assert res["scenario:sphere3d_single"][model]["success"] == 1.0, model
-    assert "refused" in res["trap3d_u"]["mix_dagger"] and "refused" in res["trap_v"]["cup3d"]
+    for model in students:
+        assert "refused" in res["trap3d_u"][model], model
+    assert "refused" in res["trap_v"]["cup3d_dagger"]
 
 
 class _LastPush:

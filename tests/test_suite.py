@@ -220,7 +220,25 @@ def test_cli_writes_the_three_files_and_refuses_bad_input(tmp_path, capsys):
     assert suite.main(argv) == 2  # not empty, no --overwrite
     assert suite.main(["--rows", "nope*", "--out", str(tmp_path / "x")]) == 2
     assert suite.main(["--episodes", "0", "--out", str(tmp_path / "y")]) == 2
-    assert "error" in capsys.readouterr().err
+    assert suite.main(["--skip", "-1", "--out", str(tmp_path / "z")]) == 2
+    assert "--skip must be a non-negative integer, got -1" in capsys.readouterr().err
+
+
+def test_skip_runs_the_seeds_after_the_first_ones(tmp_path):
+    """``--skip 2 --episodes 2`` runs each row's third and fourth seeds: the last two episodes of a 4-episode run,
+    the same numbers; the report says which seeds."""
+    rows = ["free", "cup_train"]
+    whole = suite.run_suite({}, suite.select_rows(rows), 4, baselines=("zero", "escape"))
+    assert suite.main(["--rows", "free", "--rows", "cup_train", "--episodes", "2", "--skip", "2", "--baselines",
+                       "zero,escape", "--no-progress", "--out", str(tmp_path)]) == 0  # fmt: skip
+    assert json.loads((tmp_path / "suite.json").read_text())["skip"] == 2
+    assert "seeds after its first 2" in (tmp_path / "suite.md").read_text()
+    later = suite.run_suite({}, suite.select_rows(rows), 2, baselines=("zero", "escape"), skip=2)
+    for policy in ("zero", "escape"):
+        for row in rows:
+            mine = [r for r in later["records"] if r["row"] == row and r["policy"] == policy]
+            ref = [r for r in whole["records"] if r["row"] == row and r["policy"] == policy][2:]
+            assert [r["seed"] for r in mine] == [r["seed"] for r in ref] and mine == ref, (row, policy)
 
 
 @pytest.mark.slow

@@ -3,8 +3,9 @@
 ``python -m training.suite --policy PATH --out DIR`` runs every row (200 episodes each by default) for the
 baselines and each ``--policy``, and writes ``suite.md`` (the tables and a PASS/FAIL verdict per row and
 learned policy), ``suite.json`` (everything, with the verdicts' checks) and ``suite.csv`` (one line per
-episode). ``--short`` runs a few episodes per row; ``--render DIR`` writes ``suite.md`` again from
-``DIR/suite.json``. CI runs a short form through ``tests/test_suite.py``.
+episode). ``--short`` runs a few episodes per row; ``--skip K`` leaves out each row's first K seeds (fresh
+seeds after a choice made on the first ones); ``--render DIR`` writes ``suite.md`` again from ``DIR/suite.json``.
+CI runs a short form through ``tests/test_suite.py``.
 
 Rows (``ROWS``; ``--list`` prints them): held-out trap families drawn by ``training.heldout`` (a generator
 apart from ``training.families``), the training ``cup`` family stretched past its ranges, open layouts
@@ -229,12 +230,15 @@ def run_suite(
     episodes: int = EPISODES,
     baselines: Sequence[str] = BASELINES,
     progress: Callable[[str], None] | None = None,
+    skip: int = 0,
 ) -> dict[str, Any]:
     """Run ``rows`` (all by default) for the ``baselines`` and the learned ``policies`` (label -> policy or
-    spec); the JSON-ready result: per row its metrics per policy, the verdict per learned policy, and the
-    per-episode records."""
+    spec), each row on its seeds after the first ``skip``; the JSON-ready result: per row its metrics per
+    policy, the verdict per learned policy, and the per-episode records."""
     if not isinstance(episodes, int) or episodes < 1:
         raise ValueError(f"episodes must be a positive integer, got {episodes!r}")
+    if not isinstance(skip, int) or isinstance(skip, bool) or skip < 0:
+        raise ValueError(f"skip must be a non-negative integer, got {skip!r}")
     unknown = [b for b in baselines if b not in BASELINES]
     if unknown:
         raise ValueError(f"baselines must be among {BASELINES}, got {unknown}")
@@ -245,7 +249,7 @@ def run_suite(
     out_rows, records = [], []
     for row in rows or ROWS:
         cfg, sampler = row.build()
-        seeds = row.seeds(max(1, episodes // 4) if row.kind == "crowd64" and episodes < EPISODES else episodes)
+        seeds = row.seeds(max(1, episodes // 4) if row.kind == "crowd64" and episodes < EPISODES else episodes, skip)
         results: dict[str, dict[str, Any]] = {}
         zero_ep = None
         seconds: dict[str, float] = {}
@@ -289,6 +293,7 @@ def run_suite(
         "policies": {k: (v if isinstance(v, str) else type(v).__name__) for k, v in policies.items()},
         "baselines": [b for b in order if b not in policies],
         "episodes": episodes,
+        "skip": skip,
         "bars": BARS,
         "rows": out_rows,
         "records": records,
@@ -307,6 +312,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--out", help="output folder (suite.md, suite.json, suite.csv)")
     p.add_argument("--episodes", type=int, default=None, help=f"episodes per row (default {EPISODES})")
+    p.add_argument(
+        "--skip",
+        type=int,
+        default=0,
+        metavar="K",
+        help="leave out each row's first K seeds: seeds K to K + episodes - 1 of its block (default 0)",
+    )
     p.add_argument("--short", action="store_true", help=f"the CI form: {SHORT_EPISODES} episodes per row")
     p.add_argument("--rows", action="append", default=[], metavar="PATTERN", help="only rows matching (repeatable)")
     p.add_argument("--baselines", default=",".join(BASELINES), help="comma-separated baselines (zero always runs)")
@@ -361,6 +373,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.episodes is not None and args.episodes < 1:
             raise ValueError(f"--episodes must be a positive integer, got {args.episodes}")
         episodes = args.episodes or (SHORT_EPISODES if args.short else EPISODES)
+        if args.skip < 0:
+            raise ValueError(f"--skip must be a non-negative integer, got {args.skip}")
         if args.threads < 1:
             raise ValueError(f"--threads must be a positive integer, got {args.threads}")
         specs = _parse_policies(args.policy)
@@ -376,7 +390,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         baselines = [b for b in args.baselines.split(",") if b]
         t0 = time.perf_counter()
         say = None if args.no_progress else (lambda s: print(s, file=sys.stderr, flush=True))
-        res = run_suite(policies, select_rows(args.rows), episodes, baselines, progress=say)
+        res = run_suite(policies, select_rows(args.rows), episodes, baselines, progress=say, skip=args.skip)
         res["policies"] = dict(specs)
         res["spread"] = spread
         meta = {

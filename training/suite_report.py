@@ -45,7 +45,8 @@ def render_markdown(res: dict[str, Any], meta: dict[str, Any]) -> str:
         f"Command: `{meta.get('command', '')}`; created {meta.get('created', '')}; "
         f"{meta.get('total_seconds', '?')} s on {meta.get('machine', {}).get('cpus', '?')} CPUs.",
         "",
-        "Success rate, % [Wilson 95 % interval] (all agents of an episode arrive before the horizon).",
+        "Success rate, % [Wilson 95 % interval] (all agents of an episode arrive before the horizon)"
+        + (f"; each row's seeds after its first {res['skip']}." if res.get("skip") else "."),
         "",
         "| row | kind | episodes | " + " | ".join(cols) + "".join(f" | {p}: bars" for p in pols) + " |",
         "| --- | --- | --- | " + " | ".join("---" for _ in cols) + " | ---" * len(pols) + " |",

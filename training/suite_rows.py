@@ -40,10 +40,10 @@ class Row:
         if self.kind not in ROW_KINDS:
             raise ValueError(f"row kind must be one of {ROW_KINDS}, got {self.kind!r}")
 
-    def seeds(self, episodes: int) -> list[int]:
-        """The row's held-out seeds: ``episodes`` consecutive ones from its own block."""
+    def seeds(self, episodes: int, skip: int = 0) -> list[int]:
+        """The row's held-out seeds: ``episodes`` consecutive ones from its own block, after its first ``skip``."""
         block = _name_block(self.name) if self.block is None else self.block
-        start = SUITE_SEED_LOW + block * 1_000_000
+        start = SUITE_SEED_LOW + block * 1_000_000 + skip
         return list(range(start, start + episodes))
 
 

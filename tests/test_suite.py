@@ -222,6 +222,9 @@ def test_cli_writes_the_three_files_and_refuses_bad_input(tmp_path, capsys):
     assert suite.main(["--episodes", "0", "--out", str(tmp_path / "y")]) == 2
     assert suite.main(["--skip", "-1", "--out", str(tmp_path / "z")]) == 2
     assert "--skip must be a non-negative integer, got -1" in capsys.readouterr().err
+    # Seeds past a row's block would be another row's: refused before any row runs.
+    assert suite.main(["--rows", "free", "--skip", "999990", "--episodes", "20", "--out", str(tmp_path / "w")]) == 2
+    assert "within a row's block of 1000000 seeds, got 999990 + 20" in capsys.readouterr().err
 
 
 def test_skip_runs_the_seeds_after_the_first_ones(tmp_path):

@@ -19,6 +19,7 @@ from training.heldout import ClutterLayout, SwarmTrapLayout, Trap3DLayout, TrapL
 
 #: The suite's seeds start here (below ``TRAIN_SEED_LOW``); each row has its own block of a million.
 SUITE_SEED_LOW = 3_000_000_000
+BLOCK_SEEDS = 1_000_000
 
 
 #: ``limit`` rows carry no bar: they show where the physics leaves no residual a way out.
@@ -42,8 +43,12 @@ class Row:
 
     def seeds(self, episodes: int, skip: int = 0) -> list[int]:
         """The row's held-out seeds: ``episodes`` consecutive ones from its own block, after its first ``skip``."""
+        if skip + episodes > BLOCK_SEEDS:
+            raise ValueError(
+                f"skip + episodes must stay within a row's block of {BLOCK_SEEDS} seeds, got {skip} + {episodes}"
+            )
         block = _name_block(self.name) if self.block is None else self.block
-        start = SUITE_SEED_LOW + block * 1_000_000 + skip
+        start = SUITE_SEED_LOW + block * BLOCK_SEEDS + skip
         return list(range(start, start + episodes))
 
 

@@ -15,7 +15,8 @@ def test_kernels_pass_their_tests_with_bounds_checks(tmp_path):
     env = {**os.environ, "NUMBA_BOUNDSCHECK": "1", "NUMBA_CACHE_DIR": str(tmp_path / "numba")}
     files = [str(TESTS / "test_compiled.py"), str(TESTS / "test_compiled_neighbors.py")]
     out = subprocess.run(
-        [sys.executable, "-m", "pytest", "-q", "-x", "-p", "no:cacheprovider", *files],
+        # One process: it runs inside one of the suite's workers already.
+        [sys.executable, "-m", "pytest", "-q", "-x", "-n", "0", "-p", "no:cacheprovider", *files],
         env=env,
         capture_output=True,
         text=True,

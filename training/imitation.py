@@ -119,7 +119,7 @@ class ImitationSection:
     symmetry: str = ""
     #: Torch threads of the actor's regression on the labels (the rollouts keep the run's ``train.threads``,
     #: whose forward passes a second thread changed and slowed); 0: the run's. 2 gave the weights of 1 bit for
-    #: bit on this machine (tests/test_imitation.py), the fit some 1.8 times faster.
+    #: bit on this machine (tests/test_imitation.py); the shipped config's fits took 394 s against 644 s.
     fit_threads: int = 0
 
     @property

@@ -336,7 +336,8 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _parse_policies(specs: Sequence[str]) -> dict[str, str]:
+def parse_policies(specs: Sequence[str]) -> dict[str, str]:
+    """``[LABEL=]PATH`` specs as label -> path (the label defaults to the file name); a repeated label raises."""
     out: dict[str, str] = {}
     for s in specs:
         label, _, path = s.rpartition("=") if "=" in s else ("", "", s)
@@ -377,7 +378,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise ValueError(f"--skip must be a non-negative integer, got {args.skip}")
         if args.threads < 1:
             raise ValueError(f"--threads must be a positive integer, got {args.threads}")
-        specs = _parse_policies(args.policy)
+        specs = parse_policies(args.policy)
         spread = [label for label in args.spread.split(",") if label]
         unknown = [label for label in spread if label not in specs]
         if unknown:

@@ -22,7 +22,8 @@ def pct(r: dict[str, Any] | None) -> str:
     return f"{100 * r['success']:.1f}"
 
 
-def _cell(r: dict[str, Any] | None) -> str:
+def success_cell(r: dict[str, Any] | None) -> str:
+    """A table cell: success % [Wilson 95 % interval], or "refused" or "-"."""
     if r is None:
         return "-"
     if "refused" in r:
@@ -53,7 +54,7 @@ def render_markdown(res: dict[str, Any], meta: dict[str, Any]) -> str:
     ]
     for row in res["rows"]:
         n = next((r["episodes"] for r in row["results"].values() if "episodes" in r), 0)
-        cells = [_cell(row["results"].get(c)) for c in cols] + [row["verdicts"][p]["verdict"] for p in pols]
+        cells = [success_cell(row["results"].get(c)) for c in cols] + [row["verdicts"][p]["verdict"] for p in pols]
         lines.append(f"| `{row['row']}` | {row['kind']} | {n} | " + " | ".join(cells) + " |")
     lines += ["", "Rows:", ""] + [f"- `{r['row']}`: {r['description']}" for r in res["rows"]]
     for p in pols:
@@ -80,8 +81,8 @@ def render_markdown(res: dict[str, Any], meta: dict[str, Any]) -> str:
                 continue
             zc = _num(z["contacts"]) if z and "refused" not in z else "-"
             lines.append(
-                f"| `{row['row']}` | {_cell(r)} | {_num(r['arrived'])} | {_num(r['path_ratio'])} ({r['paired']}) | "
-                f"{_num(r['contacts'])} ({zc}) | {v['verdict']} | {failed} |"
+                f"| `{row['row']}` | {success_cell(r)} | {_num(r['arrived'])} | "
+                f"{_num(r['path_ratio'])} ({r['paired']}) | {_num(r['contacts'])} ({zc}) | {v['verdict']} | {failed} |"
             )
     spread = [p for p in res.get("spread") or pols if p in pols]
     if len(spread) > 1:

@@ -123,6 +123,19 @@ def test_imitation_config_is_checked_and_named():
     assert mirror.env == shipped.env and mirror.imitation == dataclasses.replace(shipped.imitation, symmetry="mirror")
     for variant in (path, path_mode, mirror):
         assert variant.ppo == shipped.ppo and variant.train == shipped.train
+    agree = train_config.load_config(configs / "mix_dagger_path_agree.toml")
+    assert agree.env == dataclasses.replace(path_mode.env, observer={**path_mode.env.observer, "path_agree": 1.0})
+    assert agree.imitation == path_mode.imitation and agree.ppo == path_mode.ppo and agree.train == path_mode.train
+    # The near-goal variants of the fourth version: each trap component draws its goal 1-6 / 1-4 m behind the trap.
+    for name, behind in (("near6", [1.0, 6.0]), ("near4", [1.0, 4.0])):
+        near = train_config.load_config(configs / f"mix_dagger_{name}.toml")
+        mixture = [
+            {**c, "family_params": {"behind": behind}} if c["family"].startswith("trap_") else c
+            for c in path_mode.env.mixture
+        ]
+        assert sum(c["family"].startswith("trap_") for c in mixture) == 6
+        assert near.env == dataclasses.replace(path_mode.env, mixture=tuple(mixture)), name
+        assert near.imitation == path_mode.imitation and near.ppo == path_mode.ppo and near.train == path_mode.train
     with pytest.raises(ValueError, match="imitation.iterations"):
         train_config.config_from_mapping({"imitation": {"teacher": "shortest", "iterations": 0}})
     with pytest.raises(ValueError, match="total_steps = 0 trains nothing"):

@@ -9,7 +9,7 @@ import pytest
 from training import families
 from training.imitation import Teacher
 from training.observation import ObserverConfig, goal_frame
-from training.path_residual import path_residual
+from training.path_residual import AGREE, path_residual
 from training.shortest_path import ShortestPathFollower
 from training.vec_env import SwarmVecEnv
 
@@ -83,6 +83,37 @@ def test_observer_action_is_checked_and_travels_with_the_observer_settings():
         ObserverConfig(action="push")
     assert ObserverConfig(**PATH.to_mapping()).action == "path"
     assert ObserverConfig().action == "residual"
+    for bad in (1.5, -2.0, True, "1"):
+        with pytest.raises(ValueError, match=f"observer.path_agree must be a cosine in \\[-1, 1\\], got {bad!r}"):
+            ObserverConfig(action="path", path_agree=bad)
+    always = ObserverConfig(**{**PATH.to_mapping(), "path_agree": 1})
+    assert ObserverConfig(**always.to_mapping()).path_agree == 1.0
+    old = {k: v for k, v in PATH.to_mapping().items() if k != "path_agree"}  # a model saved before the setting
+    assert ObserverConfig(**old).path_agree == AGREE == 0.85
+
+
+def test_with_path_agree_one_the_agent_moves_along_the_direction_it_chose():
+    """Directions 10-25 degrees off the field: with the teacher's 0.85 the rule leaves the field's sideways part,
+    so the agent drifts off the chosen direction towards the field's; with 1 the drift F + u lies along it."""
+    drifts = {}
+    for agree in (AGREE, 1.0):
+        observer = ObserverConfig(**{**PATH.to_mapping(), "path_agree": agree})
+        env = _env("clutter", n_worlds=16, observer=observer)
+        sim = env.sim
+        f = sim.force
+        _, e, e_perp = goal_frame(sim.pos, sim.goal)
+        turn = np.radians(np.linspace(10, 25, env.B))[:, None, None]
+        unit = f / np.linalg.norm(f, axis=-1, keepdims=True)
+        s = np.cos(turn) * unit + np.sin(turn) * np.stack([-unit[..., 1], unit[..., 0]], axis=-1)
+        a = np.concatenate([np.sum(s * e, -1, keepdims=True), np.sum(s * e_perp, -1, keepdims=True)], axis=-1)
+        u = env.observer.to_world(sim, a)
+        drift = f + u
+        across = drift - np.sum(drift * s, axis=-1, keepdims=True) * s
+        drifts[agree] = np.linalg.norm(across, axis=-1)[0]  # (B,): one agent a world
+    # Up to 25 degrees off a field of at most 2 m/s, cancelling its sideways part fits the box unclipped.
+    assert np.max(np.abs(f)) <= 2.0 + 1e-9 and sim.config.u_max >= 1.0
+    np.testing.assert_allclose(drifts[1.0], 0.0, atol=1e-9)
+    assert np.all(drifts[AGREE] > 0.01), drifts[AGREE]
 
 
 def _fit_direction(loss: str, labels: np.ndarray, steps: int = 400) -> np.ndarray:

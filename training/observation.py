@@ -25,9 +25,10 @@ price of invariance to turning the world (it is off by default).
 ``action`` says what the policy's two outputs are. ``residual`` (the default): the residual ``u`` itself, in the
 goal frame. ``path``: a direction to travel, in the goal frame, which ``to_world`` normalises and turns into the
 residual by the shortest-path teacher's rule (``training.path_residual``): make up the speed along it that
-the field does not give, cancel the field across it. A student regressing ``u`` on labels that split
-between two ways round an obstacle averages them into "cancel the field", and stands; one that learns the
-direction moves along whatever direction it picks.
+the field does not give, cancel the field across it (``path_agree``: the field's cosine to it above which
+the sideways part is left alone; the teacher's 0.85, and 1 cancels it always). A student regressing ``u``
+on labels that split between two ways round an obstacle averages them into "cancel the field", and stands;
+one that learns the direction moves along whatever direction it picks.
 2-D only (the frame's second axis is the goal direction turned by 90 degrees).
 """
 
@@ -44,7 +45,7 @@ from swarm_env.geometry import free_distance
 from swarm_env.neighbors import k_nearest
 from swarm_env.sim import SwarmSim
 from swarm_env.validation import require_choice, require_int, require_positive
-from training.path_residual import path_residual
+from training.path_residual import AGREE, path_residual
 
 Array = NDArray[np.float64]
 
@@ -78,9 +79,17 @@ class ObserverConfig:
     velocity: bool = True
     #: The policy's outputs: ``residual`` (u in the goal frame) or ``path`` (a direction of travel, module doc).
     action: str = "residual"
+    #: With ``action = "path"``: the field's cosine to the chosen direction above which the rule leaves the
+    #: field's sideways part alone (``training.path_residual``; the teacher's 0.85). 1: always cancelled, so the
+    #: agent moves along the direction it chose wherever the box allows.
+    path_agree: float = AGREE
 
     def __post_init__(self) -> None:
         require_choice("observer.action", self.action, ACTIONS)
+        agree = self.path_agree
+        if isinstance(agree, bool) or not isinstance(agree, int | float) or not -1.0 <= agree <= 1.0:
+            raise ValueError(f"observer.path_agree must be a cosine in [-1, 1], got {agree!r}")
+        object.__setattr__(self, "path_agree", float(agree))
         require_int("observer.n_rays", self.n_rays)
         require_positive("observer.ray_range", self.ray_range)
         lags = tuple(self.lags)
@@ -285,5 +294,5 @@ class ResidualObserver:
         if self.config.action == "path":
             norm = np.sqrt(np.sum(u * u, axis=-1, keepdims=True))
             s = np.where(norm > 1e-6, u / np.maximum(norm, 1e-6), e)
-            return path_residual(sim, s)
+            return path_residual(sim, s, self.config.path_agree)
         return np.clip(u, -sim.config.u_max, sim.config.u_max)

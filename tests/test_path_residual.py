@@ -159,3 +159,24 @@ def test_the_mode_loss_picks_one_way_round_where_the_mean_points_back_against_th
         return float(th.mean(_mode_loss(d, th.as_tensor(labels, dtype=th.float32), 4.0)))
 
     assert total(ways[0]) < total(ways[1]) < total(mean / np.linalg.norm(mean))
+
+
+def test_a_saved_path_model_acts_by_another_agree_cosine_on_request():
+    """``#path_agree=1`` on a model path: the same weights, the rule of the cosine asked for; bad requests are
+    refused with the option and the value named."""
+    from pathlib import Path
+
+    from training.policy import load
+
+    model = Path(__file__).resolve().parents[1] / "training" / "models" / "mix_dagger_path_mode"
+    assert load(model).actor.config.path_agree == AGREE
+    always = load(f"{model}#path_agree=1")
+    assert always.actor.config.path_agree == 1.0 and always.actor.config.action == "path"
+    both = load(f"{model}#path_agree=1#blank=history")
+    assert both.actor.config.path_agree == 1.0 and both.actor.blank == ("history",)
+    for spec, message in ((f"{model}#path_agree=2", r"observer.path_agree must be a cosine in \[-1, 1\], got 2.0"),
+                          (f"{model}#path_agree=x", "#path_agree= must be a number, got 'x'"),
+                          (f"{model}#agree=1", "unknown model option"),
+                          (f"{model.parent / 'mix_dagger'}#path_agree=1", "needs a path-action model")):  # fmt: skip
+        with pytest.raises(ValueError, match=message):
+            load(spec)

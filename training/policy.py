@@ -155,8 +155,14 @@ def load(path: str | os.PathLike[str]) -> TrainedPolicy:
     ``swarm-train --backend rllib``, ``model/`` or its run folder), on the CPU, read as data: nothing in the file
     is run (``training.archive``); a refused or corrupt file raises ValueError. A path ending in
     ``#blank=rays+history`` shows those observer blocks empty to the model (an input ablation); ``parked``
-    lets the rays pass the parked agents (``observer.parked``)."""
-    path, _, blank = str(path).partition("#blank=")
+    lets the rays pass the parked agents (``observer.parked``). ``#path_agree=1`` acts a path-action model by
+    the path rule with that cosine (``observer.path_agree``), the weights unchanged."""
+    path, *options = str(path).split("#")
+    settings = dict(o.partition("=")[::2] for o in options)
+    unknown_options = sorted(set(settings) - {"blank", "path_agree"})
+    if unknown_options or any("=" not in o for o in options):
+        raise ValueError(f"{path}: unknown model option(s) {options}; known are #blank=... and #path_agree=...")
+    blank = settings.get("blank", "")
     for folder in (Path(path), Path(path) / "model"):
         if (folder / "rllib_checkpoint.json").is_file():
             from training.rllib_checkpoints import load_policy
@@ -173,6 +179,15 @@ def load(path: str | os.PathLike[str]) -> TrainedPolicy:
             raise ValueError(f"{file}: #blank= needs a model trained with the residual observer")
         return TrainedPolicy(model, name=str(path))
     policy = ObserverPolicy(model, name=str(path))
+    if "path_agree" in settings:
+        if observer.action != "path":
+            raise ValueError(f"{file}: #path_agree= needs a path-action model; its action is {observer.action!r}")
+        try:
+            agree = float(settings["path_agree"])
+        except ValueError:
+            raise ValueError(f"#path_agree= must be a number, got {settings['path_agree']!r}") from None
+        policy.actor.config = observer = dataclasses.replace(observer, path_agree=agree)
+        policy.name = f"{path} (path_agree {agree:g})"
     if blank:
         names = tuple(blank.split("+"))
         hideable = observer.blank_names()

@@ -216,7 +216,7 @@ def load_policy(spec: str) -> Policy:
         raise ValueError(f"policy must be one of {sorted(SCRIPTED)} or the path of a trained model, got {spec!r}")
     if spec in SCRIPTED:
         return SCRIPTED[spec]()
-    if not Path(spec).exists():
+    if not Path(spec.partition("#")[0]).exists():  # a model path may carry options (``#blank=``, ``#path_agree=``)
         raise ValueError(f"policy {spec!r} is neither one of {sorted(SCRIPTED)} nor an existing model path")
     module_name, _, function = MODEL_LOADER.partition(":")
     try:

@@ -180,3 +180,9 @@ def test_a_saved_path_model_acts_by_another_agree_cosine_on_request():
                           (f"{model.parent / 'mix_dagger'}#path_agree=1", "needs a path-action model")):  # fmt: skip
         with pytest.raises(ValueError, match=message):
             load(spec)
+    # The suite takes the option on a labelled or bare --policy; the "=" of the option is no label's.
+    from training.suite import make_policy, parse_policies
+
+    specs = parse_policies([f"a={model}#path_agree=1", f"{model}#path_agree=1"])
+    assert specs == {"a": f"{model}#path_agree=1", "mix_dagger_path_mode#path_agree=1": f"{model}#path_agree=1"}
+    assert make_policy(specs["a"]).actor.config.path_agree == 1.0

@@ -340,7 +340,9 @@ def parse_policies(specs: Sequence[str]) -> dict[str, str]:
     """``[LABEL=]PATH`` specs as label -> path (the label defaults to the file name); a repeated label raises."""
     out: dict[str, str] = {}
     for s in specs:
-        label, _, path = s.rpartition("=") if "=" in s else ("", "", s)
+        head, eq, rest = s.partition("=")
+        # An "=" after a "#" belongs to a model option (``PATH#path_agree=1``), not to a label.
+        label, path = (head, rest) if eq and "#" not in head else ("", s)
         label = label or Path(path.rstrip("/")).name.removesuffix(".zip") or path
         if label in out:
             raise ValueError(f"--policy label {label!r} given twice; label them as LABEL=PATH")

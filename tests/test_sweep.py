@@ -45,6 +45,7 @@ def test_bad_input_names_the_flag_and_the_value(tmp_path, capsys):
         (base + ["--baselines", "zero,oracle"], "baselines must be among"),
         (base + ["--policy", "zero=training/models/mix"], "clash with baseline names"),
         (base, "--out is required"),
+        (base + ["--skip", "-1"], "--skip must be a non-negative integer, got -1"),
     ]
     for argv, message in cases:
         out = [] if "--out" in argv or message == "--out is required" else ["--out", str(tmp_path / "o")]
@@ -67,6 +68,13 @@ def test_cli_writes_the_table_and_the_json(tmp_path, capsys):
     md = (out / "sweep.md").read_text()
     assert "| 2-5 | 0.0 [" in md and "| 5-10 | 0.0 [" in md  # the field alone stalls in every U
     assert sweep.main(["--params", "trap_u"]) == 0 and "behind" in capsys.readouterr().out
+
+
+def test_the_api_checks_its_arguments_as_the_suite_does():
+    with pytest.raises(ValueError, match="skip must be a non-negative integer, got -1"):
+        sweep.run_sweep("trap_l", "behind", [1.0, 3.0], {}, episodes=2, skip=-1)
+    with pytest.raises(ValueError, match="episodes must be a positive integer, got True"):
+        sweep.run_sweep("trap_l", "behind", [1.0, 3.0], {}, episodes=True)
 
 
 @pytest.mark.parametrize("edges", ["1", "1,1", "1,inf"])

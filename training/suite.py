@@ -224,6 +224,22 @@ def verdict(row: Row, results: dict[str, dict[str, Any]], policy: str) -> dict[s
     return {"verdict": status, "checks": checks}
 
 
+def run_order(policies: dict[str, Any], episodes: int, baselines: Sequence[str], skip: int = 0) -> list[str]:
+    """The labels a run steps, baselines first (``zero`` always); ValueError for bad episodes, skip, baselines
+    or a policy label that is a baseline's name."""
+    if not isinstance(episodes, int) or isinstance(episodes, bool) or episodes < 1:
+        raise ValueError(f"episodes must be a positive integer, got {episodes!r}")
+    if not isinstance(skip, int) or isinstance(skip, bool) or skip < 0:
+        raise ValueError(f"skip must be a non-negative integer, got {skip!r}")
+    unknown = [b for b in baselines if b not in BASELINES]
+    if unknown:
+        raise ValueError(f"baselines must be among {BASELINES}, got {unknown}")
+    clash = [k for k in policies if k in BASELINES]
+    if clash:
+        raise ValueError(f"policy labels {clash} clash with baseline names; pass another label")
+    return [b for b in BASELINES if b in baselines or b == "zero"] + list(policies)
+
+
 def run_suite(
     policies: dict[str, Any],
     rows: Sequence[Row] | None = None,
@@ -235,17 +251,7 @@ def run_suite(
     """Run ``rows`` (all by default) for the ``baselines`` and the learned ``policies`` (label -> policy or
     spec), each row on its seeds after the first ``skip``; the JSON-ready result: per row its metrics per
     policy, the verdict per learned policy, and the per-episode records."""
-    if not isinstance(episodes, int) or episodes < 1:
-        raise ValueError(f"episodes must be a positive integer, got {episodes!r}")
-    if not isinstance(skip, int) or isinstance(skip, bool) or skip < 0:
-        raise ValueError(f"skip must be a non-negative integer, got {skip!r}")
-    unknown = [b for b in baselines if b not in BASELINES]
-    if unknown:
-        raise ValueError(f"baselines must be among {BASELINES}, got {unknown}")
-    clash = [k for k in policies if k in BASELINES]
-    if clash:
-        raise ValueError(f"policy labels {clash} clash with baseline names; pass another label")
-    order = [b for b in BASELINES if b in baselines or b == "zero"] + list(policies)
+    order = run_order(policies, episodes, baselines, skip)
     out_rows, records = [], []
     for row in rows or ROWS:
         cfg, sampler = row.build()

@@ -26,7 +26,7 @@ import numpy as np
 
 from swarm_env.fileio import atomic_write_text
 from swarm_env.sim import LayoutSampler
-from training.suite import BASELINES, EPISODES, make_policy, parse_policies, rollout, summarize
+from training.suite import EPISODES, make_policy, parse_policies, rollout, run_order, summarize
 from training.suite_report import success_cell
 from training.suite_rows import ROWS, Row
 
@@ -85,18 +85,10 @@ def run_sweep(
 ) -> dict[str, Any]:
     """Per band of ``param`` (``edges``) the ``summarize`` metrics of each baseline and learned policy (label ->
     policy or spec) on ``episodes`` of the row's seeds after its first ``skip``; JSON-ready."""
-    if not isinstance(episodes, int) or isinstance(episodes, bool) or episodes < 1:
-        raise ValueError(f"episodes must be a positive integer, got {episodes!r}")
-    unknown = [b for b in baselines if b not in BASELINES]
-    if unknown:
-        raise ValueError(f"baselines must be among {BASELINES}, got {unknown}")
-    clash = [k for k in policies if k in BASELINES]
-    if clash:
-        raise ValueError(f"policy labels {clash} clash with baseline names; pass another label")
+    order = run_order(policies, episodes, baselines, skip)
     row, sampler = _row(row_name)
     samplers = [banded(sampler, param, lo, hi) for lo, hi in pairwise(edges)]  # all checked before a run
     seeds = row.seeds(episodes, skip)
-    order = [b for b in BASELINES if b in baselines or b == "zero"] + list(policies)
     bands = []
     for (lo, hi), band in zip(pairwise(edges), samplers, strict=True):
         cfg = band(np.random.default_rng(0))

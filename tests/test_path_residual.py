@@ -177,6 +177,7 @@ def test_a_saved_path_model_acts_by_another_agree_cosine_on_request():
     for spec, message in ((f"{model}#path_agree=2", r"observer.path_agree must be a cosine in \[-1, 1\], got 2.0"),
                           (f"{model}#path_agree=x", "#path_agree= must be a number, got 'x'"),
                           (f"{model}#agree=1", "unknown model option"),
+                          (f"{model}#path_agree=1#path_agree=0", "given twice"),
                           (f"{model.parent / 'mix_dagger'}#path_agree=1", "needs a path-action model")):  # fmt: skip
         with pytest.raises(ValueError, match=message):
             load(spec)

@@ -44,7 +44,7 @@ from numpy.typing import NDArray
 from swarm_env.geometry import free_distance
 from swarm_env.neighbors import k_nearest
 from swarm_env.sim import SwarmSim
-from swarm_env.validation import require_choice, require_int, require_positive
+from swarm_env.validation import require_choice, require_cosine, require_int, require_positive
 from training.path_residual import AGREE, path_residual
 
 Array = NDArray[np.float64]
@@ -86,10 +86,8 @@ class ObserverConfig:
 
     def __post_init__(self) -> None:
         require_choice("observer.action", self.action, ACTIONS)
-        agree = self.path_agree
-        if isinstance(agree, bool) or not isinstance(agree, int | float) or not -1.0 <= agree <= 1.0:
-            raise ValueError(f"observer.path_agree must be a cosine in [-1, 1], got {agree!r}")
-        object.__setattr__(self, "path_agree", float(agree))
+        require_cosine("observer.path_agree", self.path_agree)
+        object.__setattr__(self, "path_agree", float(self.path_agree))
         require_int("observer.n_rays", self.n_rays)
         require_positive("observer.ray_range", self.ray_range)
         lags = tuple(self.lags)

@@ -162,6 +162,8 @@ def load(path: str | os.PathLike[str]) -> TrainedPolicy:
     unknown_options = sorted(set(settings) - {"blank", "path_agree"})
     if unknown_options or any("=" not in o for o in options):
         raise ValueError(f"{path}: unknown model option(s) {options}; known are #blank=... and #path_agree=...")
+    if len(settings) < len(options):
+        raise ValueError(f"{path}: a model option is given twice in {options}")
     blank = settings.get("blank", "")
     for folder in (Path(path), Path(path) / "model"):
         if (folder / "rllib_checkpoint.json").is_file():

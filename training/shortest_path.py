@@ -29,7 +29,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from swarm_env.geometry import free_distance
-from swarm_env.validation import require_int, require_positive
+from swarm_env.validation import require_cosine, require_int, require_positive
 from training.geodesic import GeodesicMaps
 from training.path_residual import AGREE, path_residual
 
@@ -73,8 +73,7 @@ class ShortestPathFollower:
         replan_every: int = 10,
     ) -> None:
         require_positive("shortest-path cell", cell)
-        if not -1.0 <= agree <= 1.0:
-            raise ValueError(f"shortest-path agree must be a cosine in [-1, 1], got {agree!r}")
+        require_cosine("shortest-path agree", agree)
         self.agree = float(agree)
         require_int("shortest-path replan_every", replan_every, minimum=0)
         self.replan_every = int(replan_every)

@@ -126,6 +126,11 @@ def test_imitation_config_is_checked_and_named():
     agree = train_config.load_config(configs / "mix_dagger_path_agree.toml")
     assert agree.env == dataclasses.replace(path_mode.env, observer={**path_mode.env.observer, "path_agree": 1.0})
     assert agree.imitation == path_mode.imitation and agree.ppo == path_mode.ppo and agree.train == path_mode.train
+    # The fifth version: the fourth's rollouts (so its weights), acted by the rule of 1.0.
+    cancel = train_config.load_config(configs / "mix_dagger_path_cancel.toml")
+    assert cancel.env == agree.env
+    assert cancel.imitation == dataclasses.replace(path_mode.imitation, rollout_path_agree=0.85)
+    assert cancel.ppo == path_mode.ppo and cancel.train == path_mode.train and cancel.eval == path_mode.eval
     # The near-goal variants of the fourth version: each trap component draws its goal 1-6 / 1-4 m behind the trap.
     for name, behind in (("near6", [1.0, 6.0]), ("near4", [1.0, 4.0])):
         near = train_config.load_config(configs / f"mix_dagger_{name}.toml")

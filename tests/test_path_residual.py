@@ -187,3 +187,43 @@ def test_a_saved_path_model_acts_by_another_agree_cosine_on_request():
     specs = parse_policies([f"a={model}#path_agree=1", f"{model}#path_agree=1"])
     assert specs == {"a": f"{model}#path_agree=1", "mix_dagger_path_mode#path_agree=1": f"{model}#path_agree=1"}
     assert make_policy(specs["a"]).actor.config.path_agree == 1.0
+
+
+def _imitated_weights(observer: ObserverConfig, **changes) -> tuple[dict, ObserverConfig]:
+    """The actor's weights after two short DAgger iterations of the mode loss on ``trap_U`` with ``observer``, and
+    the observer settings the env holds afterwards."""
+    import torch as th
+    from stable_baselines3 import PPO
+
+    from training.imitation import ImitationSection, imitate
+
+    th.manual_seed(0)
+    env = _env("trap_U", n_worlds=8, observer=observer)
+    model = PPO("MlpPolicy", env, policy_kwargs={"net_arch": [32]}, seed=0, device="cpu")
+    section = ImitationSection(teacher="shortest", iterations=2, steps_per_iteration=60, epochs=1, batch_size=512,
+                               value_rounds=0, **{"loss": "mode", **changes})  # fmt: skip
+    imitate(model, env, section, seed=0)
+    return {k: v.clone() for k, v in model.policy.state_dict().items()}, env.observer.config
+
+
+def test_rollouts_by_the_teachers_rule_train_its_weights_for_a_model_that_acts_by_another():
+    """``imitation.rollout_path_agree``: DAgger's rollouts act by that cosine, so an observer of 1 rolled out by the
+    teacher's 0.85 ends on the weights of an observer of 0.85 bit for bit, and keeps its own 1 afterwards; rolled
+    out by 1 itself, the states and so the weights differ. Bad values are refused by name."""
+    import torch as th
+
+    from training.imitation import ImitationSection
+
+    always = ObserverConfig(**{**PATH.to_mapping(), "path_agree": 1.0})
+    teachers_rule, _ = _imitated_weights(PATH)
+    rolled, after = _imitated_weights(always, rollout_path_agree=AGREE)
+    own_rule, _ = _imitated_weights(always)
+    assert after == always
+    assert all(th.equal(teachers_rule[k], rolled[k]) for k in teachers_rule)
+    assert not all(th.equal(teachers_rule[k], own_rule[k]) for k in teachers_rule)
+    for bad in (1.5, True, "0.85"):
+        message = f"imitation.rollout_path_agree must be a cosine in \\[-1, 1\\], got {bad!r}"
+        with pytest.raises(ValueError, match=message):
+            ImitationSection(teacher="shortest", rollout_path_agree=bad)
+    with pytest.raises(ValueError, match="rollout_path_agree sets the path rule: it needs the observer's action"):
+        _imitated_weights(ObserverConfig(n_rays=8, ray_range=6.0), loss="mse", rollout_path_agree=AGREE)

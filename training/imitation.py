@@ -22,14 +22,14 @@ import logging
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from swarm_env.neighbors import k_nearest
-from swarm_env.validation import require_choice, require_int, require_positive
+from swarm_env.validation import require_choice, require_cosine, require_int, require_positive
 from training.shortest_path import ShortestPathFollower
 from training.symmetry import SYMMETRIES, Turns, symmetry_turns
 from training.vec_env import SwarmVecEnv
@@ -121,6 +121,12 @@ class ImitationSection:
     #: whose forward passes a second thread changed and slowed); 0: the run's. 2 gave the weights of 1 bit for
     #: bit on this machine (tests/test_imitation.py); the shipped config's fits took 394 s against 644 s.
     fit_threads: int = 0
+    #: With the observer's ``action = "path"``: the path rule's cosine (``observer.path_agree``) by which the
+    #: rollouts turn the executed directions, teacher's and student's, into residuals; the model is saved with
+    #: the observer's. Unset: the observer's. Only the states the rollouts visit depend on it, and so the
+    #: weights; the labels are directions either way. The shipped model rolls out by the teacher's 0.85 and
+    #: acts by 1 (README, "The path action").
+    rollout_path_agree: float | None = None
 
     @property
     def shortfall_on_travel(self) -> bool:
@@ -142,6 +148,9 @@ class ImitationSection:
             require_int(f"imitation.{name}", getattr(self, name))
         require_int("imitation.value_rounds", self.value_rounds, minimum=0)
         require_int("imitation.fit_threads", self.fit_threads, minimum=0)
+        if self.rollout_path_agree is not None:
+            require_cosine("imitation.rollout_path_agree", self.rollout_path_agree)
+            object.__setattr__(self, "rollout_path_agree", float(self.rollout_path_agree))
         require_int("imitation.replan_every", self.replan_every, minimum=0)
         require_positive("imitation.action_noise", self.action_noise, allow_zero=True)
         for name in ("shortfall_weight", "stall_weight"):
@@ -254,6 +263,10 @@ def imitate(model: Any, venv: Any, cfg: ImitationSection, seed: int) -> list[dic
     turns = symmetry_turns(cfg.symmetry, envs)
     if cfg.loss == "mode" and any(env.observer is None or env.observer.config.action != "path" for env in envs):
         raise ValueError("imitation.loss = 'mode' fits directions: it needs the residual observer's action = 'path'")
+    rollout_rule = cfg.rollout_path_agree is not None
+    if rollout_rule and any(env.observer is None or env.observer.config.action != "path" for env in envs):
+        raise ValueError("imitation.rollout_path_agree sets the path rule: it needs the observer's action = 'path'")
+    saved_rules = [env.observer.config for env in envs] if rollout_rule else []  # empty: nothing to swap
     teachers = [Teacher(env, cfg.margin, cfg.replan_every) for env in envs]
     params = [*policy.features_extractor.parameters(), *policy.mlp_extractor.policy_net.parameters()]
     params += list(policy.action_net.parameters())
@@ -269,6 +282,8 @@ def imitate(model: Any, venv: Any, cfg: ImitationSection, seed: int) -> list[dic
     # Drawn only when on, so that a run without it keeps the random stream (and the weights) of earlier versions.
     noise = rng.normal(0.0, cfg.action_noise * bound, (len(obs), data_y.shape[1])) if cfg.action_noise else 0.0
     rows: list[dict[str, Any]] = []
+    for env, rule in zip(envs[: len(saved_rules)], saved_rules, strict=True):
+        env.observer.config = replace(rule, path_agree=cfg.rollout_path_agree)
     try:
         for it in range(cfg.iterations):
             t0 = time.perf_counter()
@@ -342,6 +357,8 @@ def imitate(model: Any, venv: Any, cfg: ImitationSection, seed: int) -> list[dic
     finally:
         for t in teachers:
             t.close()
+        for env, rule in zip(envs[: len(saved_rules)], saved_rules, strict=True):  # PPO and the model act by these
+            env.observer.config = rule
     for r in range(cfg.value_rounds):
         t0 = time.perf_counter()
         obs, loss = _fit_value(model, venv, obs, cfg, rng)

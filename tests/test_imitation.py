@@ -481,7 +481,7 @@ def test_shipped_imitation_models_free_held_out_traps_and_keep_easy_cases():
 
     torch.set_num_threads(1)
     # The third version (mix_dagger), kept for comparison, is held to its losses by the tests below.
-    students = ("mix_dagger_path_mode",)
+    students = ("mix_dagger_path_cancel",)
     policies = {name: str(MODELS / name) for name in (*students, "cup3d_dagger", "cup3d_sym_sw9")}
     rows = suite.select_rows(["trap_v", "trap_l", "inside_u", "clutter", "scenario:apf_vs_nf_c",
                               "scenario:single_robot", "scenario:hpf_escape", "trap3d_u",
@@ -498,7 +498,7 @@ def test_shipped_imitation_models_free_held_out_traps_and_keep_easy_cases():
     # hpf_escape's two robots meet head on: the third version stands there with its push cancelling the field
     # (the next test); the path action, whose push is the teacher's rule on a direction, goes round.
     escape = res["scenario:hpf_escape"]
-    assert escape["zero"]["success"] == 0.0 and escape["mix_dagger_path_mode"]["success"] >= 0.9, escape
+    assert escape["zero"]["success"] == 0.0 and escape["mix_dagger_path_cancel"]["success"] >= 0.9, escape
     assert res["trap3d_u"]["zero"]["success"] == 0.0 and res["trap3d_u"]["cup3d_dagger"]["success"] >= 0.45
     assert res["trap3d_u"]["cup3d_sym_sw9"]["success"] >= 0.8
     for model in ("cup3d_dagger", "cup3d_sym_sw9"):

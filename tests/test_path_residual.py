@@ -3,6 +3,8 @@ shortest-path teacher's own rule, so it never holds itself in place against a fi
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -227,3 +229,21 @@ def test_rollouts_by_the_teachers_rule_train_its_weights_for_a_model_that_acts_b
             ImitationSection(teacher="shortest", rollout_path_agree=bad)
     with pytest.raises(ValueError, match="rollout_path_agree sets the path rule: it needs the observer's action"):
         _imitated_weights(ObserverConfig(n_rays=8, ray_range=6.0), loss="mse", rollout_path_agree=AGREE)
+
+
+def test_the_shipped_fifth_version_is_the_fourths_weights_acted_by_the_rule_of_one():
+    """``training/models/mix_dagger_path_cancel`` (rolled out by 0.85, saved with 1.0) holds the fourth version's
+    weights bit for bit and acts by ``path_agree`` 1; ``#path_agree=`` still overrides it."""
+    from pathlib import Path
+
+    import torch as th
+
+    from training.policy import load
+
+    models = Path(__file__).resolve().parents[1] / "training" / "models"
+    fifth, fourth = load(models / "mix_dagger_path_cancel"), load(models / "mix_dagger_path_mode")
+    assert fifth.actor.config.path_agree == 1.0 and fourth.actor.config.path_agree == AGREE
+    assert fifth.actor.config == dataclasses.replace(fourth.actor.config, path_agree=1.0)
+    a, b = fifth.model.state_dict(), fourth.model.state_dict()
+    assert a.keys() == b.keys() and all(th.equal(a[k], b[k]) for k in a)
+    assert load(f"{models / 'mix_dagger_path_cancel'}#path_agree=0.85").actor.config.path_agree == AGREE

@@ -125,7 +125,7 @@ class ImitationSection:
     #: rollouts turn the executed directions, teacher's and student's, into residuals; the model is saved with
     #: the observer's. Unset: the observer's. Only the states the rollouts visit depend on it, and so the
     #: weights; the labels are directions either way. The shipped model rolls out by the teacher's 0.85 and
-    #: acts by 1 (README, "The path action").
+    #: acts by 1 (README, "The fifth version").
     rollout_path_agree: float | None = None
 
     @property
@@ -266,7 +266,7 @@ def imitate(model: Any, venv: Any, cfg: ImitationSection, seed: int) -> list[dic
     rollout_rule = cfg.rollout_path_agree is not None
     if rollout_rule and any(env.observer is None or env.observer.config.action != "path" for env in envs):
         raise ValueError("imitation.rollout_path_agree sets the path rule: it needs the observer's action = 'path'")
-    saved_rules = [env.observer.config for env in envs] if rollout_rule else []  # empty: nothing to swap
+    saved_rules = [(env, env.observer.config) for env in envs] if rollout_rule else []  # empty: nothing to swap
     teachers = [Teacher(env, cfg.margin, cfg.replan_every) for env in envs]
     params = [*policy.features_extractor.parameters(), *policy.mlp_extractor.policy_net.parameters()]
     params += list(policy.action_net.parameters())
@@ -282,7 +282,7 @@ def imitate(model: Any, venv: Any, cfg: ImitationSection, seed: int) -> list[dic
     # Drawn only when on, so that a run without it keeps the random stream (and the weights) of earlier versions.
     noise = rng.normal(0.0, cfg.action_noise * bound, (len(obs), data_y.shape[1])) if cfg.action_noise else 0.0
     rows: list[dict[str, Any]] = []
-    for env, rule in zip(envs[: len(saved_rules)], saved_rules, strict=True):
+    for env, rule in saved_rules:
         env.observer.config = replace(rule, path_agree=cfg.rollout_path_agree)
     try:
         for it in range(cfg.iterations):
@@ -357,7 +357,7 @@ def imitate(model: Any, venv: Any, cfg: ImitationSection, seed: int) -> list[dic
     finally:
         for t in teachers:
             t.close()
-        for env, rule in zip(envs[: len(saved_rules)], saved_rules, strict=True):  # PPO and the model act by these
+        for env, rule in saved_rules:  # PPO and the saved model act by the observer's own
             env.observer.config = rule
     for r in range(cfg.value_rounds):
         t0 = time.perf_counter()

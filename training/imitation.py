@@ -261,10 +261,11 @@ def imitate(model: Any, venv: Any, cfg: ImitationSection, seed: int) -> list[dic
     obs = venv.reset()
     envs = sub_envs(venv)
     turns = symmetry_turns(cfg.symmetry, envs)
-    if cfg.loss == "mode" and any(env.observer is None or env.observer.config.action != "path" for env in envs):
+    path_action = all(env.observer is not None and env.observer.config.action == "path" for env in envs)
+    if cfg.loss == "mode" and not path_action:
         raise ValueError("imitation.loss = 'mode' fits directions: it needs the residual observer's action = 'path'")
     rollout_rule = cfg.rollout_path_agree is not None
-    if rollout_rule and any(env.observer is None or env.observer.config.action != "path" for env in envs):
+    if rollout_rule and not path_action:
         raise ValueError("imitation.rollout_path_agree sets the path rule: it needs the observer's action = 'path'")
     saved_rules = [(env, env.observer.config) for env in envs] if rollout_rule else []  # empty: nothing to swap
     teachers = [Teacher(env, cfg.margin, cfg.replan_every) for env in envs]

@@ -11,7 +11,7 @@ import pytest
 from training import families
 from training.imitation import Teacher
 from training.observation import ObserverConfig, goal_frame
-from training.path_residual import AGREE, path_residual
+from training.path_residual import AGREE, HELD, path_residual
 from training.shortest_path import ShortestPathFollower
 from training.vec_env import SwarmVecEnv
 
@@ -247,3 +247,79 @@ def test_the_shipped_fifth_version_is_the_fourths_weights_acted_by_the_rule_of_o
     a, b = fifth.model.state_dict(), fourth.model.state_dict()
     assert a.keys() == b.keys() and all(th.equal(a[k], b[k]) for k in a)
     assert load(f"{models / 'mix_dagger_path_cancel'}#path_agree=0.85").actor.config.path_agree == AGREE
+
+
+def test_the_corner_push_advances_farthest_along_the_direction_where_the_rule_would_stand():
+    """``push = "corner"``: where the rule's drift would not advance along ``s``, the residual is the box corner
+    ``u_max sign(s)``, which maximises the advance ``(F + u).s`` over the whole box; at random states round L
+    traps, most fallbacks advance more than 0.1 m/s faster by it than by the teacher's parallel push.
+    ``freeing`` takes the corner only where it advances and the parallel push would not."""
+    env = _env("trap_L", n_worlds=64)
+    sim, rng = env.sim, np.random.default_rng(1)
+    u_max = sim.config.u_max
+    gains, freed = [], []
+    for _ in range(6):
+        env.step(rng.uniform(-1, 1, (env.num_envs, 2)).astype(np.float32))
+        s = rng.normal(size=(env.B, env.N, 2))
+        s /= np.linalg.norm(s, axis=-1, keepdims=True)
+        parallel, corner = path_residual(sim, s), path_residual(sim, s, push="corner")
+        fallback = ~np.all(np.isclose(parallel, corner), axis=-1)
+        np.testing.assert_allclose(corner[fallback], u_max * np.sign(s[fallback]))
+        np.testing.assert_array_equal(parallel[~fallback], corner[~fallback])  # the rule itself is unchanged
+        advance = {name: np.sum((sim.force + u) * s, axis=-1) for name, u in (("p", parallel), ("c", corner))}
+        boxes = rng.uniform(-u_max, u_max, (256, *s.shape))  # any residual in the box advances no farther
+        best_random = np.max(np.sum((sim.force + boxes) * s, axis=-1), axis=0)
+        assert np.all(advance["c"][fallback] >= best_random[fallback] - 1e-9)
+        assert np.all(advance["c"][fallback] >= advance["p"][fallback] - 1e-9)
+        gains.append(advance["c"][fallback] - advance["p"][fallback])
+        # freeing: the corner only where it advances by HELD u_max and the parallel push would not
+        freeing = path_residual(sim, s, push="freeing")
+        fires = ~np.all(np.isclose(freeing, parallel), axis=-1)
+        np.testing.assert_allclose(freeing[fires], corner[fires])
+        assert np.all(advance["c"][fires] >= HELD * u_max) and np.all(advance["p"][fires] < HELD * u_max)
+        kept = fallback & ~fires  # corner pushes that freeing leaves parallel: the corner would not free them
+        assert np.all((advance["c"][kept] < HELD * u_max) | (advance["p"][kept] >= HELD * u_max))
+        freed.append(fires.sum())
+    gains = np.concatenate(gains)
+    assert gains.size > 20 and np.mean(gains > 0.1) > 0.5, gains
+    assert sum(freed) > 5, freed
+    with pytest.raises(ValueError, match="push must be one of \\('parallel', 'corner', 'freeing'\\), got 'box'"):
+        path_residual(sim, s, push="box")
+
+
+def test_observer_path_push_is_checked_travels_with_the_settings_and_acts_in_to_world():
+    for bad in ("box", 1, None):
+        message = f"observer.path_push must be one of \\['parallel', 'corner', 'freeing'\\], got {bad!r}"
+        with pytest.raises(ValueError, match=message):
+            ObserverConfig(action="path", path_push=bad)
+    corner = ObserverConfig(**{**PATH.to_mapping(), "path_push": "corner"})
+    assert ObserverConfig(**corner.to_mapping()).path_push == "corner"
+    old = {k: v for k, v in PATH.to_mapping().items() if k != "path_push"}  # a model saved before the setting
+    assert ObserverConfig(**old).path_push == "parallel"
+    env = _env("trap_L", n_worlds=16, observer=corner)
+    sim = env.sim
+    a = np.random.default_rng(2).normal(size=(env.B, env.N, 2))
+    _, e, e_perp = goal_frame(sim.pos, sim.goal)
+    s = a[..., :1] * e + a[..., 1:] * e_perp
+    s /= np.linalg.norm(s, axis=-1, keepdims=True)
+    np.testing.assert_allclose(env.observer.to_world(sim, a), path_residual(sim, s, AGREE, push="corner"))
+
+
+def test_a_saved_path_model_acts_by_the_corner_push_on_request_with_the_same_weights():
+    from pathlib import Path
+
+    import torch as th
+
+    from training.policy import load
+
+    model = Path(__file__).resolve().parents[1] / "training" / "models" / "mix_dagger_path_cancel"
+    plain, corner = load(model), load(f"{model}#path_push=corner")
+    assert plain.actor.config.path_push == "parallel"
+    assert corner.actor.config == dataclasses.replace(plain.actor.config, path_push="corner")
+    a, b = plain.model.state_dict(), corner.model.state_dict()
+    assert all(th.equal(a[k], b[k]) for k in a)
+    residual_model = model.parent / "mix_dagger"
+    for spec, message in ((f"{model}#path_push=box", "observer.path_push must be one of"),
+                          (f"{residual_model}#path_push=corner", "needs a path-action model")):  # fmt: skip
+        with pytest.raises(ValueError, match=message):
+            load(spec)

@@ -26,7 +26,8 @@ price of invariance to turning the world (it is off by default).
 goal frame. ``path``: a direction to travel, in the goal frame, which ``to_world`` normalises and turns into the
 residual by the shortest-path teacher's rule (``training.path_residual``): make up the speed along it that
 the field does not give, cancel the field across it (``path_agree``: the field's cosine to it above which
-the sideways part is left alone; the teacher's 0.85, and 1 cancels it always). A student regressing ``u``
+the sideways part is left alone; the teacher's 0.85, and 1 cancels it always; ``path_push``: the box's push where
+that would not advance, parallel to the direction as the teacher's or its corner). A student regressing ``u``
 on labels that split between two ways round an obstacle averages them into "cancel the field", and stands;
 one that learns the direction moves along whatever direction it picks.
 2-D only (the frame's second axis is the goal direction turned by 90 degrees).
@@ -45,7 +46,7 @@ from swarm_env.geometry import free_distance
 from swarm_env.neighbors import k_nearest
 from swarm_env.sim import SwarmSim
 from swarm_env.validation import require_choice, require_cosine, require_int, require_positive
-from training.path_residual import AGREE, path_residual
+from training.path_residual import AGREE, PUSHES, path_residual
 
 Array = NDArray[np.float64]
 
@@ -83,10 +84,15 @@ class ObserverConfig:
     #: field's sideways part alone (``training.path_residual``; the teacher's 0.85). 1: always cancelled, so the
     #: agent moves along the direction it chose wherever the box allows.
     path_agree: float = AGREE
+    #: With ``action = "path"``: the push where the rule's drift would not advance along the direction
+    #: (``training.path_residual.PUSHES``): ``parallel`` (the teacher's) or ``corner``, the box's corner that
+    #: advances farthest against the field.
+    path_push: str = "parallel"
 
     def __post_init__(self) -> None:
         require_choice("observer.action", self.action, ACTIONS)
         require_cosine("observer.path_agree", self.path_agree)
+        require_choice("observer.path_push", self.path_push, PUSHES)
         object.__setattr__(self, "path_agree", float(self.path_agree))
         require_int("observer.n_rays", self.n_rays)
         require_positive("observer.ray_range", self.ray_range)
@@ -292,5 +298,5 @@ class ResidualObserver:
         if self.config.action == "path":
             norm = np.sqrt(np.sum(u * u, axis=-1, keepdims=True))
             s = np.where(norm > 1e-6, u / np.maximum(norm, 1e-6), e)
-            return path_residual(sim, s, self.config.path_agree)
+            return path_residual(sim, s, self.config.path_agree, push=self.config.path_push)
         return np.clip(u, -sim.config.u_max, sim.config.u_max)

@@ -5,7 +5,11 @@ On the field's own force F (the inter-agent repulsion is left to act) the residu
 ``u = clip(max(v - F.s, 0) s - c F_perp, -u_max, u_max)``: it makes up the speed along ``s`` that the field
 does not give and cancels the field across ``s``, where ``c`` falls from 1 to 0 as the field's cosine to ``s``
 rises past ``agree`` (there the field already heads along the path and its sideways part is left alone).
-Where that clipped drift would not advance along ``s``, the residual is the box's largest push along ``s``.
+Where that clipped drift would not advance along ``s``, the residual is a push by the box (``push``):
+``parallel``, the teacher's, the largest push parallel to ``s`` (``u_max s / max|s_k|``); ``corner``, the box's
+corner ``u_max sign(s)``, which advances farthest along ``s`` against any field (it maximises ``(F + u).s``);
+``freeing``, the corner only where it advances (by ``HELD u_max``) and the parallel push would not, else parallel.
+Against an attraction above ``u_max``, as in the pocket of an L, the parallel push only holds the agent still.
 
 The teacher (``training.shortest_path``) takes ``s`` from its distance maps; a student with
 ``observer.action = "path"`` (``training.observation``) learns ``s`` and acts by the same rule, so it never
@@ -25,12 +29,18 @@ Array = NDArray[np.float64]
 
 #: The field's cosine to the path above which its sideways part is left alone (about 30 degrees).
 AGREE = 0.85
+#: The pushes where the drift would not advance (module doc); the teacher's is the first.
+PUSHES = ("parallel", "corner", "freeing")
+#: ``freeing``: the advance along the path, as a fraction of ``u_max``, below which a push holds the agent.
+HELD = 0.05
 
 
-def path_residual(sim: Any, s: Array, agree: float = AGREE, parked_push: bool = False) -> Array:
+def path_residual(sim: Any, s: Array, agree: float = AGREE, parked_push: bool = False, push: str = "parallel") -> Array:
     """Residuals ``(B, N, dim)`` (m/s, within ``+-u_max``) that move the agents of ``sim`` along the unit
     directions ``s`` ``(B, N, dim)`` (module doc); ``parked_push``: the push of agents parked at point goals
-    counts as the field's own (a teacher that plans round them)."""
+    counts as the field's own (a teacher that plans round them); ``push``: one of ``PUSHES``."""
+    if push not in PUSHES:
+        raise ValueError(f"push must be one of {PUSHES}, got {push!r}")
     cfg, pos, goal = sim.config, sim.pos, sim.goal
     dist = np.linalg.norm(goal - pos, axis=-1)
     speed = np.minimum(cfg.speed_cap, 0.8 * dist / cfg.dt)
@@ -54,6 +64,14 @@ def path_residual(sim: Any, s: Array, agree: float = AGREE, parked_push: bool = 
     cos = along / np.maximum(np.linalg.norm(own, axis=-1), 1e-9)
     cancel = 1.0 - np.clip((cos - agree) / 0.1, 0.0, 1.0)[..., None]
     u = np.clip(np.maximum(speed - along, 0.0)[..., None] * s - cancel * across, -cfg.u_max, cfg.u_max)
-    push = cfg.u_max * s / np.maximum(np.max(np.abs(s), axis=-1, keepdims=True), 1e-12)
-    stuck = np.sum((force + u) * s, axis=-1) < 0.25 * np.linalg.norm(v, axis=-1)
-    return np.where(stuck[..., None], push, u)
+    slow = 0.25 * np.linalg.norm(v, axis=-1)
+    parallel = cfg.u_max * s / np.maximum(np.max(np.abs(s), axis=-1, keepdims=True), 1e-12)
+    fallback = parallel
+    if push != "parallel":
+        fallback = corner = cfg.u_max * np.sign(s)
+        if push == "freeing":  # the corner only where it moves an agent that the parallel push would hold
+            held = HELD * cfg.u_max
+            frees = (np.sum((force + parallel) * s, axis=-1) < held) & (np.sum((force + corner) * s, axis=-1) >= held)
+            fallback = np.where(frees[..., None], corner, parallel)
+    stuck = np.sum((force + u) * s, axis=-1) < slow
+    return np.where(stuck[..., None], fallback, u)

@@ -156,12 +156,15 @@ def load(path: str | os.PathLike[str]) -> TrainedPolicy:
     is run (``training.archive``); a refused or corrupt file raises ValueError. A path ending in
     ``#blank=rays+history`` shows those observer blocks empty to the model (an input ablation); ``parked``
     lets the rays pass the parked agents (``observer.parked``). ``#path_agree=1`` acts a path-action model by
-    the path rule with that cosine (``observer.path_agree``), the weights unchanged."""
+    the path rule with that cosine (``observer.path_agree``), ``#path_push=corner`` with that push
+    (``observer.path_push``); the weights unchanged."""
     path, *options = str(path).split("#")
     settings = dict(o.partition("=")[::2] for o in options)
-    unknown_options = sorted(set(settings) - {"blank", "path_agree"})
+    unknown_options = sorted(set(settings) - {"blank", "path_agree", "path_push"})
     if unknown_options or any("=" not in o for o in options):
-        raise ValueError(f"{path}: unknown model option(s) {options}; known are #blank=... and #path_agree=...")
+        raise ValueError(
+            f"{path}: unknown model option(s) {options}; known are #blank=..., #path_agree=... and #path_push=..."
+        )
     if len(settings) < len(options):
         raise ValueError(f"{path}: a model option is given twice in {options}")
     blank = settings.get("blank", "")
@@ -190,6 +193,11 @@ def load(path: str | os.PathLike[str]) -> TrainedPolicy:
             raise ValueError(f"#path_agree= must be a number, got {settings['path_agree']!r}") from None
         policy.actor.config = observer = dataclasses.replace(observer, path_agree=agree)
         policy.name = f"{path} (path_agree {agree:g})"
+    if "path_push" in settings:
+        if observer.action != "path":
+            raise ValueError(f"{file}: #path_push= needs a path-action model; its action is {observer.action!r}")
+        policy.actor.config = observer = dataclasses.replace(observer, path_push=settings["path_push"])
+        policy.name = f"{policy.name} (path_push {observer.path_push})"
     if blank:
         names = tuple(blank.split("+"))
         hideable = observer.blank_names()

@@ -1,0 +1,169 @@
+"""Whether a policy's failures on a suite row can still be recovered: the shortest-path teacher started where they end.
+
+``python -m training.rescue --row trap_l --policy LABEL=PATH --out DIR`` runs the policy on the row's held-out
+seeds (``training.suite_rows``), keeps the episodes it fails and where its agent stands at the horizon, and
+hands each of those worlds, from that position at rest, to the teacher (``training.shortest_path``, which
+knows the map) for another horizon. ``rescue.md`` and ``rescue.json`` give the policy's failures, how many of
+them stand still at the end (moved less than ``STILL`` m over the last ``STILL_STEPS`` steps), how many the
+teacher frees from there and, for scale, the teacher's own success from the starts of the same seeds (Wilson
+95 % intervals). A failure the teacher cannot free either ends in a state no residual the teacher knows
+leaves, as the pocket of an L against an attraction above ``u_max``; one it frees was the policy's mistake.
+Rows of one agent only.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from collections.abc import Sequence
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from baselines.metrics import wilson_interval
+from swarm_env.fileio import atomic_write_text
+from swarm_env.sim import SwarmSim
+from training.shortest_path import ShortestPathFollower
+from training.suite import EPISODES, as_sim_policy, make_policy, parse_policies
+from training.suite_rows import ROWS
+
+#: An agent that moved less than ``STILL`` m over its last ``STILL_STEPS`` steps stands still.
+STILL = 0.1
+STILL_STEPS = 50
+
+
+def _run(sim: SwarmSim, policy: Any, horizon: int) -> tuple[np.ndarray, np.ndarray]:
+    """Step ``sim`` by ``policy`` (a ``SimPolicy``) for ``horizon`` steps; positions ``(T + 1, B, N, dim)``
+    and whether every agent of a world arrived ``(B,)``."""
+    cfg = sim.config
+    policy.reset_sim(sim)
+    path = [sim.pos.copy()]
+    for _ in range(horizon):
+        u = np.asarray(policy.act_sim(sim), float)
+        if u.shape != sim.pos.shape or not np.all(np.isfinite(u)):
+            raise ValueError(f"policy returned actions of shape {u.shape} (expected {sim.pos.shape}) or non-finite")
+        sim.step(np.clip(u, -cfg.u_max, cfg.u_max))
+        path.append(sim.pos.copy())
+        if sim.arrived.all():
+            break
+    return np.asarray(path), np.all(sim.arrived, axis=1)
+
+
+def _rate(k: int, n: int) -> dict[str, Any]:
+    """``k`` of ``n`` with the rate and its Wilson 95 % interval (None where ``n`` is 0)."""
+    if not n:
+        return {"k": 0, "n": 0, "rate": None, "low": None, "high": None}
+    rate, low, high = wilson_interval(int(k), int(n))
+    return {"k": int(k), "n": int(n), "rate": float(rate), "low": float(low), "high": float(high)}
+
+
+def rescue(row_name: str, policy: Any, episodes: int = EPISODES, skip: int = 0) -> dict[str, Any]:
+    """The policy's failures on ``row_name``'s seeds and the teacher's runs from where they end (module doc)."""
+    rows = {r.name: r for r in ROWS}
+    if row_name not in rows:
+        raise ValueError(f"--row {row_name!r} is not a suite row; rows are {sorted(rows)}")
+    row = rows[row_name]
+    cfg, sampler = row.build()
+    if cfg.n_agents != 1:
+        raise ValueError(f"row {row_name!r} has {cfg.n_agents} agents; the rescue probes rows of one agent")
+    seeds = row.seeds(episodes, skip)
+    sim = SwarmSim(cfg, len(seeds), sampler=sampler)
+    sim.reset(seeds)
+    path, success = _run(sim, as_sim_policy(policy), cfg.horizon)
+    failed = np.flatnonzero(~success)
+    tail = path[-min(STILL_STEPS, len(path) - 1) - 1 :]
+    moved = np.linalg.norm(tail[-1] - tail[0], axis=-1)[:, 0]
+    still = moved[failed] < STILL
+    freed = np.zeros(len(failed), bool)
+    if failed.size:
+        again = SwarmSim(cfg, len(failed), sampler=sampler)
+        again.reset([seeds[i] for i in failed])
+        again.set_positions(path[-1][failed])
+        _, freed = _run(again, ShortestPathFollower(), cfg.horizon)
+    own = SwarmSim(cfg, len(seeds), sampler=sampler)
+    own.reset(seeds)
+    _, teacher = _run(own, ShortestPathFollower(), cfg.horizon)
+    return {
+        "row": row_name,
+        "episodes": len(seeds),
+        "seeds": [seeds[0], seeds[-1]],
+        "policy_success": _rate(int(success.sum()), len(seeds)),
+        "failures": int(failed.size),
+        "still": _rate(int(still.sum()), int(failed.size)),
+        "freed": _rate(int(freed.sum()), int(failed.size)),
+        "freed_of_still": _rate(int((freed & still).sum()), int(still.sum())),
+        "teacher_success": _rate(int(teacher.sum()), len(seeds)),
+        "failed_seeds": [int(seeds[i]) for i in failed],
+        "failed_freed": [bool(f) for f in freed],
+    }
+
+
+def render_markdown(res: dict[str, Any], meta: dict[str, Any]) -> str:
+    def cell(r: dict[str, Any]) -> str:
+        if not r["n"]:
+            return "-"
+        return f"{r['k']} / {r['n']}: {100 * r['rate']:.1f} % [{100 * r['low']:.1f}, {100 * r['high']:.1f}]"
+
+    lines = [
+        f"# Rescue: `{res['policy']}` on `{res['row']}`",
+        "",
+        f"Command: `{meta['command']}`; created {meta['created']}; {meta['total_seconds']} s.",
+        "",
+        "| what | count: % [Wilson 95 % interval] |",
+        "| --- | --- |",
+        f"| the policy's success, seeds {res['seeds'][0]}-{res['seeds'][1]} | {cell(res['policy_success'])} |",
+        f"| its failures standing still (< {STILL} m in the last {STILL_STEPS} steps) | {cell(res['still'])} |",
+        f"| its failures the teacher frees from where they end | {cell(res['freed'])} |",
+        f"| ... of those standing still | {cell(res['freed_of_still'])} |",
+        f"| the teacher from the starts of the same seeds | {cell(res['teacher_success'])} |",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m training.rescue", description=__doc__.split("\n\n")[0])
+    p.add_argument("--row", required=True, help="a suite row of one agent (python -m training.suite --list)")
+    p.add_argument("--policy", required=True, help="the policy: [LABEL=]PATH of a model, or a scripted baseline")
+    p.add_argument("--out", required=True, help="output folder (rescue.md, rescue.json)")
+    p.add_argument("--episodes", type=int, default=EPISODES, help=f"episodes (default {EPISODES})")
+    p.add_argument("--skip", type=int, default=0, help="leave out the row's first K seeds (default 0)")
+    p.add_argument("--overwrite", action="store_true", help="write into an existing non-empty output folder")
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """The rescue's entry point; returns the exit status (2 for bad input)."""
+    args = build_parser().parse_args(argv)
+    try:
+        out = Path(args.out)
+        if out.exists() and not out.is_dir():
+            raise ValueError(f"--out {str(out)!r} exists and is not a folder")
+        if out.is_dir() and any(out.iterdir()) and not args.overwrite:
+            raise ValueError(f"output folder {str(out)!r} exists and is not empty; pass --overwrite to write into it")
+        if args.episodes < 1 or args.skip < 0:
+            raise ValueError(f"--episodes must be >= 1 and --skip >= 0, got {args.episodes} and {args.skip}")
+        ((label, spec),) = parse_policies([args.policy]).items()
+        t0 = time.perf_counter()
+        res = {**rescue(args.row, make_policy(spec), args.episodes, args.skip), "policy": label, "policy_path": spec}
+        meta = {
+            "command": "python -m training.rescue " + " ".join(argv if argv is not None else sys.argv[1:]),
+            "created": datetime.now(UTC).isoformat(timespec="seconds"),
+            "total_seconds": round(time.perf_counter() - t0, 1),
+        }
+        out.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(out / "rescue.json", json.dumps({**res, "meta": meta}, indent=1, allow_nan=False) + "\n")
+        atomic_write_text(out / "rescue.md", render_markdown(res, meta))
+    except ValueError as err:
+        print(f"training.rescue: error: {err}", file=sys.stderr)
+        return 2
+    print(f"{res['failures']} failures, {res['freed']['k']} freed by the teacher; report: {out / 'rescue.md'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

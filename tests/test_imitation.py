@@ -131,6 +131,18 @@ def test_imitation_config_is_checked_and_named():
     assert cancel.env == agree.env
     assert cancel.imitation == dataclasses.replace(path_mode.imitation, rollout_path_agree=0.85)
     assert cancel.ppo == path_mode.ppo and cancel.train == path_mode.train and cancel.eval == path_mode.eval
+    # The L-share variant of the fifth version: trap_L on tapf 12 -> 20 worlds, trap_C on tapf 16 -> 8.
+    share = train_config.load_config(configs / "mix_dagger_path_cancel_l20c8.toml")
+    worlds = {("trap_L", 12): 20, ("trap_C", 16): 8}
+    mixture = [
+        {**c, "n_worlds": worlds[(c["family"], c["n_worlds"])]}
+        if c.get("field", "tapf") == "tapf" and (c["family"], c["n_worlds"]) in worlds
+        else c
+        for c in cancel.env.mixture
+    ]
+    assert sum(c["n_worlds"] for c in mixture) == sum(c["n_worlds"] for c in cancel.env.mixture) == 110
+    assert share.env == dataclasses.replace(cancel.env, mixture=tuple(mixture))
+    assert share.imitation == cancel.imitation and share.ppo == cancel.ppo and share.train == cancel.train
     # The near-goal variants of the fourth version: each trap component draws its goal 1-6 / 1-4 m behind the trap.
     for name, behind in (("near6", [1.0, 6.0]), ("near4", [1.0, 4.0])):
         near = train_config.load_config(configs / f"mix_dagger_{name}.toml")

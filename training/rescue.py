@@ -4,7 +4,8 @@
 seeds (``training.suite_rows``), keeps the episodes it fails and where its agent stands at the horizon, and
 hands each of those worlds, from that position at rest, to the teacher (``training.shortest_path``, which
 knows the map) for another horizon. ``rescue.md`` and ``rescue.json`` give the policy's failures, how many of
-them stand still at the end (moved less than ``STILL`` m over the last ``STILL_STEPS`` steps), how many the
+them stand still at the end (moved less than ``STILL`` m over the last ``STILL_STEPS`` steps), where they end
+(the distance to the goal; whether the field's force there exceeds ``u_max`` along an axis), how many the
 teacher frees from there and, for scale, the teacher's own success from the starts of the same seeds (Wilson
 95 % intervals). A failure the teacher cannot free either ends in a state no residual the teacher knows
 leaves, as the pocket of an L against an attraction above ``u_max``; one it frees was the policy's mistake.
@@ -78,6 +79,9 @@ def rescue(row_name: str, policy: Any, episodes: int = EPISODES, skip: int = 0) 
     tail = path[-min(STILL_STEPS, len(path) - 1) - 1 :]
     moved = np.linalg.norm(tail[-1] - tail[0], axis=-1)[:, 0]
     still = moved[failed] < STILL
+    # Where they end: how far from the goal, and whether the field there beats the box along an axis.
+    dist = np.linalg.norm(sim.goal - sim.pos, axis=-1)[failed, 0]
+    above = np.max(np.abs(sim.force), axis=-1)[failed, 0] > cfg.u_max
     freed = np.zeros(len(failed), bool)
     if failed.size:
         again = SwarmSim(cfg, len(failed), sampler=sampler)
@@ -96,6 +100,8 @@ def rescue(row_name: str, policy: Any, episodes: int = EPISODES, skip: int = 0) 
         "still": _rate(int(still.sum()), int(failed.size)),
         "freed": _rate(int(freed.sum()), int(failed.size)),
         "freed_of_still": _rate(int((freed & still).sum()), int(still.sum())),
+        "field_above_u_max": _rate(int(above.sum()), int(failed.size)),
+        "goal_distance_m": [round(float(np.min(dist)), 3), round(float(np.max(dist)), 3)] if failed.size else None,
         "teacher_success": _rate(int(teacher.sum()), len(seeds)),
         "failed_seeds": [int(seeds[i]) for i in failed],
         "failed_freed": [bool(f) for f in freed],
@@ -108,6 +114,7 @@ def render_markdown(res: dict[str, Any], meta: dict[str, Any]) -> str:
             return "-"
         return f"{r['k']} / {r['n']}: {100 * r['rate']:.1f} % [{100 * r['low']:.1f}, {100 * r['high']:.1f}]"
 
+    dist = "-" if res["goal_distance_m"] is None else "{:.2f}-{:.2f}".format(*res["goal_distance_m"])
     lines = [
         f"# Rescue: `{res['policy']}` on `{res['row']}`",
         "",
@@ -119,6 +126,8 @@ def render_markdown(res: dict[str, Any], meta: dict[str, Any]) -> str:
         f"| its failures standing still (< {STILL} m in the last {STILL_STEPS} steps) | {cell(res['still'])} |",
         f"| its failures the teacher frees from where they end | {cell(res['freed'])} |",
         f"| ... of those standing still | {cell(res['freed_of_still'])} |",
+        f"| its failures where the field exceeds u_max along an axis at the end | {cell(res['field_above_u_max'])} |",
+        f"| the failures' distance to the goal at the end, m (min-max) | {dist} |",
         f"| the teacher from the starts of the same seeds | {cell(res['teacher_success'])} |",
         "",
     ]

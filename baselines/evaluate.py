@@ -34,7 +34,7 @@ from baselines.policies import SCRIPTED, load_policy
 from baselines.records import Results, load_records, machine_info, metrics_match, results_csv
 from baselines.runner import episode_record, rerun_record, run_episode
 from swarm_env.fields import FIELD_MODULES
-from swarm_env.fileio import atomic_write_text, remove_stale_temps
+from swarm_env.fileio import atomic_write_text, check_output_folder
 from swarm_env.scenarios import get_scenario, scenario_names
 
 
@@ -217,14 +217,6 @@ def _rerun(path: str, episodes: Sequence[int]) -> int:
     return 1 if failed else 0
 
 
-def _check_out(out: Path, overwrite: bool) -> None:
-    if out.exists() and not out.is_dir():
-        raise ValueError(f"--out {str(out)!r} exists and is not a folder")
-    if out.is_dir() and any(out.iterdir()) and not overwrite:
-        raise ValueError(f"output folder {str(out)!r} exists and is not empty; pass --overwrite to write into it")
-    remove_stale_temps(out)  # left by a killed run
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     """The ``swarm-eval`` entry point; returns the exit status (2 for bad input)."""
     parser = build_parser()
@@ -241,7 +233,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             require_video_format(args.video)
         params = MetricParams(track_range=args.track_range)
         out = Path(args.out)
-        _check_out(out, args.overwrite)
+        check_output_folder(out, args.overwrite)
         names = args.scenario or suite.default_scenarios(scenario_names())
         fields = [parse_field_spec(f) for f in args.field]
         sets = [parse_assignment(s, "--set") for s in args.sets]

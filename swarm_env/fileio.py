@@ -72,6 +72,16 @@ def remove_stale_temps(folder: str | os.PathLike[str]) -> list[Path]:
     return stale
 
 
+def check_output_folder(out: Path, overwrite: bool) -> None:
+    """Refuse an ``--out`` that is a file, or a non-empty folder unless ``overwrite``; clear a killed run's
+    temporary files from it."""
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {str(out)!r} exists and is not a folder")
+    if out.is_dir() and any(out.iterdir()) and not overwrite:
+        raise ValueError(f"output folder {str(out)!r} exists and is not empty; pass --overwrite to write into it")
+    remove_stale_temps(out)
+
+
 def safe_name(name: str, default: str = "unnamed") -> str:
     """``name`` as one safe file name: no folder separators, no leading dot, only ``[A-Za-z0-9._-]``, at most
     100 characters (``"/abs/dir/notes"`` -> ``"abs_dir_notes"``, ``"../x"`` -> ``"x"``)."""

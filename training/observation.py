@@ -27,7 +27,7 @@ goal frame. ``path``: a direction to travel, in the goal frame, which ``to_world
 residual by the shortest-path teacher's rule (``training.path_residual``): make up the speed along it that
 the field does not give, cancel the field across it (``path_agree``: the field's cosine to it above which
 the sideways part is left alone; the teacher's 0.85, and 1 cancels it always; ``path_push``: the box's push where
-that would not advance, parallel to the direction as the teacher's or its corner). A student regressing ``u``
+that would not advance: parallel to the direction as the teacher's, or the box's corner). A student regressing ``u``
 on labels that split between two ways round an obstacle averages them into "cancel the field", and stands;
 one that learns the direction moves along whatever direction it picks.
 2-D only (the frame's second axis is the goal direction turned by 90 degrees).
@@ -85,8 +85,9 @@ class ObserverConfig:
     #: agent moves along the direction it chose wherever the box allows.
     path_agree: float = AGREE
     #: With ``action = "path"``: the push where the rule's drift would not advance along the direction
-    #: (``training.path_residual.PUSHES``): ``parallel`` (the teacher's) or ``corner``, the box's corner that
-    #: advances farthest against the field.
+    #: (``training.path_residual.PUSHES``): ``parallel`` (the teacher's); ``corner``, the box's corner that
+    #: advances farthest against the field; ``freeing``, the corner only where it frees an agent the parallel
+    #: push holds.
     path_push: str = "parallel"
 
     def __post_init__(self) -> None:

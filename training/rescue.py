@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from baselines.metrics import wilson_interval
-from swarm_env.fileio import atomic_write_text
+from swarm_env.fileio import atomic_write_text, check_output_folder
 from swarm_env.sim import SwarmSim
 from training.shortest_path import ShortestPathFollower
 from training.suite import EPISODES, as_sim_policy, make_policy, parse_policies
@@ -150,10 +150,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         out = Path(args.out)
-        if out.exists() and not out.is_dir():
-            raise ValueError(f"--out {str(out)!r} exists and is not a folder")
-        if out.is_dir() and any(out.iterdir()) and not args.overwrite:
-            raise ValueError(f"output folder {str(out)!r} exists and is not empty; pass --overwrite to write into it")
+        check_output_folder(out, args.overwrite)
         if args.episodes < 1 or args.skip < 0:
             raise ValueError(f"--episodes must be >= 1 and --skip >= 0, got {args.episodes} and {args.skip}")
         ((label, spec),) = parse_policies([args.policy]).items()

@@ -52,7 +52,7 @@ from baselines.metrics import mean_ci, wilson_interval
 from baselines.policies import SimPolicy, load_policy
 from baselines.records import machine_info
 from swarm_env.config import ScenarioConfig
-from swarm_env.fileio import atomic_write_text
+from swarm_env.fileio import atomic_write_text, check_output_folder
 from swarm_env.sim import LayoutSampler, SwarmSim
 from training import evaluation
 from training.shortest_path import ShortestPathFollower
@@ -375,10 +375,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if not args.out:
             raise ValueError("--out is required")
         out = Path(args.out)
-        if out.exists() and not out.is_dir():
-            raise ValueError(f"--out {str(out)!r} exists and is not a folder")
-        if out.is_dir() and any(out.iterdir()) and not args.overwrite:
-            raise ValueError(f"output folder {str(out)!r} exists and is not empty; pass --overwrite to write into it")
+        check_output_folder(out, args.overwrite)
         if args.episodes is not None and args.episodes < 1:
             raise ValueError(f"--episodes must be a positive integer, got {args.episodes}")
         episodes = args.episodes or (SHORT_EPISODES if args.short else EPISODES)

@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from swarm_env.fileio import atomic_write_text
+from swarm_env.fileio import atomic_write_text, check_output_folder
 from swarm_env.sim import LayoutSampler
 from training.suite import EPISODES, make_policy, parse_policies, rollout, run_order, summarize
 from training.suite_report import success_cell
@@ -167,10 +167,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             if not getattr(args, flag):
                 raise ValueError(f"--{flag} is required")
         out = Path(args.out)
-        if out.exists() and not out.is_dir():
-            raise ValueError(f"--out {str(out)!r} exists and is not a folder")
-        if out.is_dir() and any(out.iterdir()) and not args.overwrite:
-            raise ValueError(f"output folder {str(out)!r} exists and is not empty; pass --overwrite to write into it")
+        check_output_folder(out, args.overwrite)
         if args.skip < 0:
             raise ValueError(f"--skip must be a non-negative integer, got {args.skip}")
         edges = parse_edges(args.edges)

@@ -15,21 +15,20 @@ Rows of one agent only.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from collections.abc import Sequence
-from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from baselines.metrics import wilson_interval
-from swarm_env.fileio import atomic_write_text, check_output_folder
+from swarm_env.fileio import check_output_folder
 from swarm_env.sim import SwarmSim
 from training.shortest_path import ShortestPathFollower
 from training.suite import EPISODES, as_sim_policy, make_policy, parse_policies
+from training.suite_report import command_meta, write_report
 from training.suite_rows import ROWS
 
 #: An agent that moved less than ``STILL`` m over its last ``STILL_STEPS`` steps stands still.
@@ -156,14 +155,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         ((label, spec),) = parse_policies([args.policy]).items()
         t0 = time.perf_counter()
         res = {**rescue(args.row, make_policy(spec), args.episodes, args.skip), "policy": label, "policy_path": spec}
-        meta = {
-            "command": "python -m training.rescue " + " ".join(argv if argv is not None else sys.argv[1:]),
-            "created": datetime.now(UTC).isoformat(timespec="seconds"),
-            "total_seconds": round(time.perf_counter() - t0, 1),
-        }
-        out.mkdir(parents=True, exist_ok=True)
-        atomic_write_text(out / "rescue.json", json.dumps({**res, "meta": meta}, indent=1, allow_nan=False) + "\n")
-        atomic_write_text(out / "rescue.md", render_markdown(res, meta))
+        meta = command_meta("training.rescue", argv, t0)
+        write_report(out, "rescue", res, meta, render_markdown(res, meta))
     except ValueError as err:
         print(f"training.rescue: error: {err}", file=sys.stderr)
         return 2

@@ -40,7 +40,6 @@ import math
 import sys
 import time
 from collections.abc import Callable, Sequence
-from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
@@ -56,7 +55,7 @@ from swarm_env.fileio import atomic_write_text, check_output_folder
 from swarm_env.sim import LayoutSampler, SwarmSim
 from training import evaluation
 from training.shortest_path import ShortestPathFollower
-from training.suite_report import pct, render_markdown, verdict_counts, write_outputs
+from training.suite_report import command_meta, pct, render_markdown, verdict_counts, write_outputs
 from training.suite_rows import ROWS, SUITE_SEED_LOW, Row, select_rows
 
 Array = NDArray[np.float64]
@@ -399,13 +398,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         res = run_suite(policies, select_rows(args.rows), episodes, baselines, progress=say, skip=args.skip)
         res["policies"] = dict(specs)
         res["spread"] = spread
-        meta = {
-            "command": "python -m training.suite " + " ".join(argv if argv is not None else sys.argv[1:]),
-            "created": datetime.now(UTC).isoformat(timespec="seconds"),
-            "machine": machine_info(),
-            "total_seconds": round(time.perf_counter() - t0, 1),
-            "seed_low": SUITE_SEED_LOW,
-        }
+        meta = {**command_meta("training.suite", argv, t0), "machine": machine_info(), "seed_low": SUITE_SEED_LOW}
         write_outputs(out, res, meta)
     except ValueError as err:
         print(f"training.suite: error: {err}", file=sys.stderr)

@@ -5,6 +5,10 @@ from __future__ import annotations
 import csv
 import io
 import json
+import sys
+import time
+from collections.abc import Sequence
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
@@ -150,3 +154,20 @@ def write_outputs(out: Path, res: dict[str, Any], meta: dict[str, Any]) -> None:
     atomic_write_text(out / "suite.json", json.dumps(payload, indent=1, allow_nan=False) + "\n")
     atomic_write_text(out / "suite.csv", render_csv(res))
     atomic_write_text(out / "suite.md", render_markdown(res, meta))
+
+
+def command_meta(module: str, argv: Sequence[str] | None, started: float) -> dict[str, Any]:
+    """A report's provenance: the command line of ``python -m module`` (``argv``, or the process's), when it
+    was written and the seconds since ``started`` (a ``time.perf_counter()``)."""
+    return {
+        "command": f"python -m {module} " + " ".join(argv if argv is not None else sys.argv[1:]),
+        "created": datetime.now(UTC).isoformat(timespec="seconds"),
+        "total_seconds": round(time.perf_counter() - started, 1),
+    }
+
+
+def write_report(out: Path, stem: str, res: dict[str, Any], meta: dict[str, Any], markdown: str) -> None:
+    """``stem.json`` (``res`` with ``meta``) and ``stem.md`` into ``out`` (created), each written atomically."""
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(out / f"{stem}.json", json.dumps({**res, "meta": meta}, indent=1, allow_nan=False) + "\n")
+    atomic_write_text(out / f"{stem}.md", markdown)

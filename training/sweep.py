@@ -12,22 +12,20 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import math
 import sys
 import time
 from collections.abc import Sequence
-from datetime import UTC, datetime
 from itertools import pairwise
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from swarm_env.fileio import atomic_write_text, check_output_folder
+from swarm_env.fileio import check_output_folder
 from swarm_env.sim import LayoutSampler
 from training.suite import EPISODES, make_policy, parse_policies, rollout, run_order, summarize
-from training.suite_report import success_cell
+from training.suite_report import command_meta, success_cell, write_report
 from training.suite_rows import ROWS, Row
 
 
@@ -177,14 +175,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         baselines = [b for b in args.baselines.split(",") if b]
         res = run_sweep(args.row, args.param, edges, policies, args.episodes, baselines, args.skip)
         res["policies"] = dict(specs)
-        meta = {
-            "command": "python -m training.sweep " + " ".join(argv if argv is not None else sys.argv[1:]),
-            "created": datetime.now(UTC).isoformat(timespec="seconds"),
-            "total_seconds": round(time.perf_counter() - t0, 1),
-        }
-        out.mkdir(parents=True, exist_ok=True)
-        atomic_write_text(out / "sweep.json", json.dumps({**res, "meta": meta}, indent=1, allow_nan=False) + "\n")
-        atomic_write_text(out / "sweep.md", render_markdown(res, meta))
+        meta = command_meta("training.sweep", argv, t0)
+        write_report(out, "sweep", res, meta, render_markdown(res, meta))
     except ValueError as err:
         print(f"training.sweep: error: {err}", file=sys.stderr)
         return 2

@@ -36,9 +36,17 @@ def rollout(
     seeds = [int(s) for s in seeds]
     if any(not 0 <= s < TRAIN_SEED_LOW for s in seeds):
         raise ValueError(f"evaluation seeds must lie in [0, {TRAIN_SEED_LOW}) to be held out from training")
-    E = len(seeds)
-    sim = SwarmSim(config, E, sampler=sampler)
+    sim = SwarmSim(config, len(seeds), sampler=sampler)
     sim.reset(seeds)
+    return run_episodes(sim, act)
+
+
+def run_episodes(
+    sim: SwarmSim, act: BatchAct | None, on_step: Callable[[SwarmSim], None] | None = None
+) -> dict[str, NDArray[np.float64]]:
+    """Step every world of ``sim`` from its current state to the horizon (or until all arrive) by ``act``
+    (as ``rollout``'s), calling ``on_step(sim)`` after each step; per-episode metric arrays ``(B,)``."""
+    config, E = sim.config, sim.B
     on_sim = hasattr(act, "act_sim")
     if on_sim:
         act.reset_sim(sim)
@@ -67,6 +75,8 @@ def rollout(
         finished = live & np.all(sim.arrived, axis=1)
         last_arrival[finished] = step + 1
         done |= finished
+        if on_step is not None:
+            on_step(sim)
         if done.all():
             break
     return {

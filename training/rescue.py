@@ -26,6 +26,7 @@ import numpy as np
 from baselines.metrics import wilson_interval
 from swarm_env.fileio import check_output_folder
 from swarm_env.sim import SwarmSim
+from training.evaluation import run_episodes
 from training.shortest_path import ShortestPathFollower
 from training.suite import EPISODES, as_sim_policy, make_policy, parse_policies
 from training.suite_report import command_meta, write_report
@@ -36,21 +37,12 @@ STILL = 0.1
 STILL_STEPS = 50
 
 
-def _run(sim: SwarmSim, policy: Any, horizon: int) -> tuple[np.ndarray, np.ndarray]:
-    """Step ``sim`` by ``policy`` (a ``SimPolicy``) for ``horizon`` steps; positions ``(T + 1, B, N, dim)``
-    and whether every agent of a world arrived ``(B,)``."""
-    cfg = sim.config
-    policy.reset_sim(sim)
+def _run(sim: SwarmSim, policy: Any) -> tuple[np.ndarray, np.ndarray]:
+    """Step ``sim`` by ``policy`` (``training.evaluation.run_episodes``); positions ``(T + 1, B, N, dim)`` and
+    whether every agent of a world arrived ``(B,)``."""
     path = [sim.pos.copy()]
-    for _ in range(horizon):
-        u = np.asarray(policy.act_sim(sim), float)
-        if u.shape != sim.pos.shape or not np.all(np.isfinite(u)):
-            raise ValueError(f"policy returned actions of shape {u.shape} (expected {sim.pos.shape}) or non-finite")
-        sim.step(np.clip(u, -cfg.u_max, cfg.u_max))
-        path.append(sim.pos.copy())
-        if sim.arrived.all():
-            break
-    return np.asarray(path), np.all(sim.arrived, axis=1)
+    ep = run_episodes(sim, policy, on_step=lambda s: path.append(s.pos.copy()))
+    return np.asarray(path), ep["success"] > 0
 
 
 def _rate(k: int, n: int) -> dict[str, Any]:
@@ -73,7 +65,7 @@ def rescue(row_name: str, policy: Any, episodes: int = EPISODES, skip: int = 0) 
     seeds = row.seeds(episodes, skip)
     sim = SwarmSim(cfg, len(seeds), sampler=sampler)
     sim.reset(seeds)
-    path, success = _run(sim, as_sim_policy(policy), cfg.horizon)
+    path, success = _run(sim, as_sim_policy(policy))
     failed = np.flatnonzero(~success)
     tail = path[-min(STILL_STEPS, len(path) - 1) - 1 :]
     moved = np.linalg.norm(tail[-1] - tail[0], axis=-1)[:, 0]
@@ -86,10 +78,10 @@ def rescue(row_name: str, policy: Any, episodes: int = EPISODES, skip: int = 0) 
         again = SwarmSim(cfg, len(failed), sampler=sampler)
         again.reset([seeds[i] for i in failed])
         again.set_positions(path[-1][failed])
-        _, freed = _run(again, ShortestPathFollower(), cfg.horizon)
+        _, freed = _run(again, ShortestPathFollower())
     own = SwarmSim(cfg, len(seeds), sampler=sampler)
     own.reset(seeds)
-    _, teacher = _run(own, ShortestPathFollower(), cfg.horizon)
+    _, teacher = _run(own, ShortestPathFollower())
     return {
         "row": row_name,
         "episodes": len(seeds),

@@ -89,12 +89,16 @@ class _GridGraph:
         self.indptr = np.searchsorted(self.src, np.arange(grid.size + 1)).astype(np.int64)
         self.centres = grid.centres()
 
-    def distances(self, blocked: NDArray[np.bool_], goal: Array, half: Array | None = None) -> Array:
+    def distances(
+        self, blocked: NDArray[np.bool_], goal: Array, half: Array | None = None, cost: Array | None = None
+    ) -> Array:
         """Geodesic distance ``(size,)`` from ``goal`` ``(dim,)`` to every cell centre (blocked cells: huge); with
-        ``half`` ``(dim,)``, from the box ``goal +- half`` (a target area: every free cell inside is a source)."""
+        ``half`` ``(dim,)``, from the box ``goal +- half`` (a target area: every free cell inside is a source).
+        ``cost`` ``(edges,)``: each edge's weight in the order of ``src``/``dst`` instead of its length (the time
+        to travel it from ``dst`` to ``src``: a time-to-goal map; the join to the goal stays a length)."""
         grid = self.grid
         free = ~blocked.reshape(-1)
-        weight = np.where(free[self.src] & free[self.dst], self.length, _BLOCKED_WEIGHT)
+        weight = np.where(free[self.src] & free[self.dst], self.length if cost is None else cost, _BLOCKED_WEIGHT)
         join = np.zeros(0, np.int64)
         if half is not None:
             inside = np.all(np.abs(self.centres - goal) <= half, axis=-1) & free
@@ -152,13 +156,18 @@ def blocked_cells(grid: Grid, obstacles: Obstacles, inflate: float, centres: Arr
 
 
 def distance_map(
-    grid: Grid, blocked: NDArray[np.bool_], goal: Array, graph: _GridGraph | None = None, half: Array | None = None
+    grid: Grid,
+    blocked: NDArray[np.bool_],
+    goal: Array,
+    graph: _GridGraph | None = None,
+    half: Array | None = None,
+    cost: Array | None = None,
 ) -> Array:
     """Geodesic distance ``grid.shape`` from ``goal`` (or the box ``goal +- half``) to every cell centre, finite
-    everywhere (see module doc)."""
+    everywhere (see module doc); with ``cost``, the edges' own weights (``_GridGraph.distances``)."""
     graph = graph or _GridGraph(grid)
     box = None if half is None else np.asarray(half, float)
-    dist = graph.distances(blocked, np.asarray(goal, float), box).reshape(grid.shape)
+    dist = graph.distances(blocked, np.asarray(goal, float), box, cost).reshape(grid.shape)
     reach = (~blocked) & (dist < _UNREACHABLE)
     if not reach.any():
         raise ValueError(f"goal {tuple(goal)} is not reachable from any free cell of the grid")
@@ -234,6 +243,7 @@ class GeodesicMaps:
         planned without them. With point goals, ``agents`` (an ``(N,)`` mask per world of ``worlds``) limits the
         rebuild to those agents' maps."""
         for j, w in enumerate(np.asarray(worlds, dtype=np.intp)):
+            self._world = int(w)
             blocked = blocked_cells(self.grid, world_layout(obstacles, int(w)), self.inflate, self._graph.centres)
             parked = None
             if discs is not None and len(discs[j]):
@@ -255,12 +265,17 @@ class GeodesicMaps:
         self, blocked: NDArray[np.bool_], parked: NDArray[np.bool_] | None, goal: Array, half: Array | None
     ) -> Array:
         """The map to ``goal`` round the obstacles and, where the goal stays reachable, the parked discs."""
+        cost = self._edge_cost(goal)
         if parked is not None:
             try:
-                return distance_map(self.grid, parked, goal, self._graph, half)
+                return distance_map(self.grid, parked, goal, self._graph, half, cost)
             except ValueError:  # the parked agents cover the area or enclose the goal: plan through them
                 pass
-        return distance_map(self.grid, blocked, goal, self._graph, half)
+        return distance_map(self.grid, blocked, goal, self._graph, half, cost)
+
+    def _edge_cost(self, goal: Array) -> Array | None:
+        """The edges' weights of the map to ``goal`` of world ``self._world`` (None: their lengths)."""
+        return None
 
     def distance(self, pos: Array) -> Array:
         """Geodesic distance ``(*K, B, N)`` to its goal of every agent at positions ``(*K, B, N, dim)``."""

@@ -30,13 +30,16 @@ from numpy.typing import NDArray
 
 from swarm_env.neighbors import k_nearest
 from swarm_env.validation import require_choice, require_cosine, require_int, require_positive
+from training.fastest_path import FastestPathFollower
 from training.shortest_path import ShortestPathFollower
 from training.symmetry import SYMMETRIES, Turns, symmetry_turns
 from training.vec_env import SwarmVecEnv
 
 log = logging.getLogger("training.train")
 
-TEACHERS = ("", "shortest")
+#: ``shortest``: the geodesic follower (``training.shortest_path``); ``fastest``: the minimum-time follower under
+#: the field and the action box (``training.fastest_path``, 2-D only).
+TEACHERS = ("", "shortest", "fastest")
 #: Regression losses of the student's mean on the teacher's labels.
 LOSSES = ("mse", "l1", "mode")
 #: Along what the shortfall is measured: the teacher's label, or its direction of travel (field + label).
@@ -175,11 +178,13 @@ def sub_envs(venv: Any) -> list[SwarmVecEnv]:
 
 
 class Teacher:
-    """The shortest-path follower of every world of one ``SwarmVecEnv``, its maps kept current at resets."""
+    """The path follower (``kind``: one of ``TEACHERS``) of every world of one ``SwarmVecEnv``, its maps kept
+    current at resets."""
 
-    def __init__(self, env: SwarmVecEnv, margin: float, replan_every: int = 10) -> None:
+    def __init__(self, env: SwarmVecEnv, margin: float, replan_every: int = 10, kind: str = "shortest") -> None:
         self.env = env
-        self.follower = ShortestPathFollower(margin=margin, replan_every=replan_every)
+        follower = FastestPathFollower if kind == "fastest" else ShortestPathFollower
+        self.follower = follower(margin=margin, replan_every=replan_every)
         self.follower.reset_sim(env.sim)
         self.hook: Callable[[NDArray[np.intp]], None] = self._update
         env.reset_hooks.append(self.hook)
@@ -268,7 +273,7 @@ def imitate(model: Any, venv: Any, cfg: ImitationSection, seed: int) -> list[dic
     if rollout_rule and not path_action:
         raise ValueError("imitation.rollout_path_agree sets the path rule: it needs the observer's action = 'path'")
     saved_rules = [(env, env.observer.config) for env in envs] if rollout_rule else []  # empty: nothing to swap
-    teachers = [Teacher(env, cfg.margin, cfg.replan_every) for env in envs]
+    teachers = [Teacher(env, cfg.margin, cfg.replan_every, cfg.teacher) for env in envs]
     params = [*policy.features_extractor.parameters(), *policy.mlp_extractor.policy_net.parameters()]
     params += list(policy.action_net.parameters())
     optim = th.optim.Adam(params, lr=cfg.learning_rate)

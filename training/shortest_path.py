@@ -98,12 +98,16 @@ class ShortestPathFollower:
         # Coarsen until the maps fit: B N (volume / cell^dim) float64 values.
         while sim.B * sim.N * volume / cell**sim.dim * 8 > MAP_BYTES:
             cell *= 1.25
-        self.maps = GeodesicMaps(low, high, cell, cfg.agent_radius + self.margin, sim.B, sim.N)
+        self.maps = self._make_maps(sim, low, high, cell)
         self.h = 0.5 * cell
         self._sim = sim
         self._parked = np.zeros((sim.B, sim.N), bool)
         self._since = np.zeros(sim.B, np.int64)  # steps since each world's last rebuild round parked agents
         self.update_maps(sim, np.arange(sim.B))
+
+    def _make_maps(self, sim: Any, low: Array, high: Array, cell: float) -> GeodesicMaps:
+        """The distance maps of every (world, agent) of ``sim`` on a grid of ``cell`` m over ``[low, high]``."""
+        return GeodesicMaps(low, high, cell, sim.config.agent_radius + self.margin, sim.B, sim.N)
 
     def update_maps(self, sim: Any, worlds: NDArray[np.intp]) -> None:
         """Recompute the maps of ``worlds`` of ``sim`` (after they reset): to each agent's goal, or to the
@@ -139,7 +143,6 @@ class ShortestPathFollower:
             if fresh.any():
                 self.update_maps(sim, np.flatnonzero(fresh))
         self._since += 1
-        grad = np.zeros_like(pos)
         to_goal = goal - pos
         dist = np.linalg.norm(to_goal, axis=-1)
         # Sampled a little off the agent: on a ridge of the map (a layout symmetric about the start-goal line)
@@ -150,16 +153,17 @@ class ShortestPathFollower:
             offset = _TIE_BREAK[0] * e + _TIE_BREAK[1] * np.stack([-e[..., 1], e[..., 0]], axis=-1)
         else:
             offset = _TIE_BREAK
-        at = pos + 0.3 * self.h * offset
-        steps = self.h * np.eye(sim.dim)[:, None, None, :]  # (dim, 1, 1, dim): one probe pair per axis
-        ahead, behind = np.split(self.maps.distance(np.concatenate([at + steps, at - steps])), 2)
-        for k in range(sim.dim):
-            grad[..., k] = (ahead[k] - behind[k]) / (2 * self.h)
-        descent = -grad
+        descent = self._descent(sim, pos + 0.3 * self.h * offset)
         straight = (dist < self.direct) | (np.linalg.norm(descent, axis=-1) < 1e-9) | self._in_sight(sim, dist)
         s = np.where(straight[..., None], to_goal, descent)
         s = s / np.maximum(np.linalg.norm(s, axis=-1, keepdims=True), 1e-12)
         return s
+
+    def _descent(self, sim: Any, at: Array) -> Array:
+        """The maps' descent ``(B, N, dim)`` (minus their gradient, by central differences) at points ``at``."""
+        steps = self.h * np.eye(sim.dim)[:, None, None, :]  # (dim, 1, 1, dim): one probe pair per axis
+        ahead, behind = np.split(self.maps.distance(np.concatenate([at + steps, at - steps])), 2)
+        return -np.stack([(ahead[k] - behind[k]) / (2 * self.h) for k in range(sim.dim)], axis=-1)
 
     def _in_sight(self, sim: Any, dist: Array) -> NDArray[np.bool_]:
         """Agents ``(B, N)`` whose straight segment to the goal keeps the map's clearance from every obstacle (by

@@ -16,7 +16,8 @@ validation seeds.
 
 Baselines (``BASELINES``): ``zero`` (the field alone), ``escape`` (``baselines.policies.EscapeResidual``),
 ``wallfollow`` (``baselines.wall_follow``, Kim et al. 2024's rule-based switch) and ``shortest``
-(``training.shortest_path``, the geodesic follower: an upper bound that knows the map).
+(``training.shortest_path``, the geodesic follower: an upper bound that knows the map); ``fastest``
+(``training.fastest_path``, the minimum-time follower under the field and the action box) on request.
 
 Per row and policy: ``success`` (all agents arrived before the horizon; Wilson 95 % interval), ``arrived``
 (fraction of agents), ``path_ratio`` (mean over episodes where this policy and ``zero`` both succeed of the
@@ -54,13 +55,16 @@ from swarm_env.config import ScenarioConfig
 from swarm_env.fileio import atomic_write_text, check_output_folder
 from swarm_env.sim import LayoutSampler, SwarmSim
 from training import evaluation
+from training.fastest_path import FastestPathFollower
 from training.shortest_path import ShortestPathFollower
 from training.suite_report import command_meta, pct, render_markdown, verdict_counts, write_outputs
 from training.suite_rows import ROWS, SUITE_SEED_LOW, Row, select_rows
 
 Array = NDArray[np.float64]
 
-BASELINES = ("zero", "escape", "wallfollow", "shortest")
+BASELINES = ("zero", "escape", "wallfollow", "shortest", "fastest")
+#: The baselines a suite runs unless told otherwise (``fastest`` is asked for by name).
+DEFAULT_BASELINES = ("zero", "escape", "wallfollow", "shortest")
 EPISODES = 200
 SHORT_EPISODES = 8
 
@@ -82,6 +86,8 @@ def make_policy(spec: str) -> Any:
     """A policy from its spec: a baseline of ``BASELINES`` or the path of a trained model."""
     if spec == "shortest":
         return ShortestPathFollower()
+    if spec == "fastest":
+        return FastestPathFollower()
     return load_policy(spec)
 
 
@@ -243,7 +249,7 @@ def run_suite(
     policies: dict[str, Any],
     rows: Sequence[Row] | None = None,
     episodes: int = EPISODES,
-    baselines: Sequence[str] = BASELINES,
+    baselines: Sequence[str] = DEFAULT_BASELINES,
     progress: Callable[[str], None] | None = None,
     skip: int = 0,
 ) -> dict[str, Any]:
@@ -326,7 +332,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--short", action="store_true", help=f"the CI form: {SHORT_EPISODES} episodes per row")
     p.add_argument("--rows", action="append", default=[], metavar="PATTERN", help="only rows matching (repeatable)")
-    p.add_argument("--baselines", default=",".join(BASELINES), help="comma-separated baselines (zero always runs)")
+    p.add_argument(
+        "--baselines",
+        default=",".join(DEFAULT_BASELINES),
+        help=f"comma-separated baselines among {','.join(BASELINES)} (zero always runs)",
+    )
     p.add_argument("--overwrite", action="store_true", help="write into an existing non-empty output folder")
     p.add_argument("--list", action="store_true", help="list the rows and exit")
     p.add_argument("--render", metavar="DIR", help="write DIR/suite.md again from DIR/suite.json, and exit")

@@ -222,6 +222,7 @@ class GeodesicMaps:
         self.inflate = float(inflate)
         self._graph = _GridGraph(self.grid)
         self.maps = np.zeros((n_worlds, n_agents, *self.grid.shape))
+        self._world = 0  # the world whose maps ``update`` is building (``_edge_cost`` may depend on it)
 
     def update(
         self,

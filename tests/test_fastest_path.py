@@ -76,9 +76,8 @@ def test_the_time_map_walls_in_an_agent_the_attraction_holds_and_the_geodesic_ma
         if blocked.reshape(-1)[start]:
             continue
         free_starts += 1
-        maps._world = w
         goal = sim.goal[w, 0]
-        times = maps._graph.distances(blocked, goal, None, maps._edge_cost(goal))
+        times = maps._graph.distances(blocked, goal, None, maps._edge_cost(w, goal))
         lengths = maps._graph.distances(blocked, goal)
         assert lengths[start] < _UNREACHABLE
         walled += times[start] >= _UNREACHABLE

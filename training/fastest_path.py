@@ -76,11 +76,11 @@ class TimeMaps(GeodesicMaps):
             self._fields[w] = held
         return held[1]
 
-    def _edge_cost(self, goal: Array) -> Array:
-        """Seconds to cross every edge of the grid towards ``goal`` in world ``self._world`` (module doc)."""
+    def _edge_cost(self, w: int, goal: Array) -> Array:
+        """Seconds to cross every edge of the grid towards ``goal`` in world ``w`` (module doc)."""
         cfg, graph = self._sim.config, self._graph
         centres = graph.centres
-        force = self._field(self._world).force(centres, np.broadcast_to(goal, centres.shape))
+        force = self._field(w).force(centres, np.broadcast_to(goal, centres.shape))
         force = np.nan_to_num(force, nan=0.0, posinf=1e6, neginf=-1e6)
         speed = np.minimum(
             box_speed(force[graph.src], self._travel, cfg.u_max, cfg.speed_cap),

@@ -222,7 +222,6 @@ class GeodesicMaps:
         self.inflate = float(inflate)
         self._graph = _GridGraph(self.grid)
         self.maps = np.zeros((n_worlds, n_agents, *self.grid.shape))
-        self._world = 0  # the world whose maps ``update`` is building (``_edge_cost`` may depend on it)
 
     def update(
         self,
@@ -244,7 +243,6 @@ class GeodesicMaps:
         planned without them. With point goals, ``agents`` (an ``(N,)`` mask per world of ``worlds``) limits the
         rebuild to those agents' maps."""
         for j, w in enumerate(np.asarray(worlds, dtype=np.intp)):
-            self._world = int(w)
             blocked = blocked_cells(self.grid, world_layout(obstacles, int(w)), self.inflate, self._graph.centres)
             parked = None
             if discs is not None and len(discs[j]):
@@ -252,21 +250,21 @@ class GeodesicMaps:
                 grow = self.inflate if disc_inflate is None else disc_inflate
                 parked = blocked | (gap < disc_radius + grow + 0.5 * self.grid.cell).reshape(blocked.shape)
             if half is not None:
-                self.maps[w] = self._map(blocked, parked, goals[w, 0], half[w])[None]
+                self.maps[w] = self._map(int(w), blocked, parked, goals[w, 0], half[w])[None]
                 continue
             # Agents sharing a goal (a crowd on one point, a target area's centre) share one map.
             rebuild = np.ones(goals.shape[1], bool) if agents is None else np.asarray(agents[j], bool)
             if not rebuild.any():
                 continue
             unique, inverse = np.unique(goals[w][rebuild], axis=0, return_inverse=True)
-            maps = np.stack([self._map(blocked, parked, g, None) for g in unique])
+            maps = np.stack([self._map(int(w), blocked, parked, g, None) for g in unique])
             self.maps[w, rebuild] = maps[np.asarray(inverse).reshape(-1)]
 
     def _map(
-        self, blocked: NDArray[np.bool_], parked: NDArray[np.bool_] | None, goal: Array, half: Array | None
+        self, w: int, blocked: NDArray[np.bool_], parked: NDArray[np.bool_] | None, goal: Array, half: Array | None
     ) -> Array:
-        """The map to ``goal`` round the obstacles and, where the goal stays reachable, the parked discs."""
-        cost = self._edge_cost(goal)
+        """World ``w``'s map to ``goal`` round the obstacles and, where the goal stays reachable, the parked discs."""
+        cost = self._edge_cost(w, goal)
         if parked is not None:
             try:
                 return distance_map(self.grid, parked, goal, self._graph, half, cost)
@@ -274,8 +272,8 @@ class GeodesicMaps:
                 pass
         return distance_map(self.grid, blocked, goal, self._graph, half, cost)
 
-    def _edge_cost(self, goal: Array) -> Array | None:
-        """The edges' weights of the map to ``goal`` of world ``self._world`` (None: their lengths)."""
+    def _edge_cost(self, w: int, goal: Array) -> Array | None:
+        """The edges' weights of world ``w``'s map to ``goal`` (None: their lengths)."""
         return None
 
     def distance(self, pos: Array) -> Array:

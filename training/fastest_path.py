@@ -81,6 +81,7 @@ class TimeMaps(GeodesicMaps):
         cfg, graph = self._sim.config, self._graph
         centres = graph.centres
         force = self._field(w).force(centres, np.broadcast_to(goal, centres.shape))
+        # Centres inside an obstacle may see an infinite repulsion; their cells are blocked, so any finite value does.
         force = np.nan_to_num(force, nan=0.0, posinf=1e6, neginf=-1e6)
         speed = np.minimum(
             box_speed(force[graph.src], self._travel, cfg.u_max, cfg.speed_cap),

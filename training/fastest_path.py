@@ -114,3 +114,7 @@ class FastestPathFollower(ShortestPathFollower):
         speed = box_speed(own[None], d, cfg.u_max, cfg.speed_cap)
         total = ahead + reach / np.maximum(speed, MIN_SPEED)
         return self._directions[np.argmin(total, axis=0)]
+
+
+#: The path followers by name: the suite's map-reading baselines and DAgger's teachers (``imitation.teacher``).
+FOLLOWERS: dict[str, type[ShortestPathFollower]] = {"shortest": ShortestPathFollower, "fastest": FastestPathFollower}

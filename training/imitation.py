@@ -30,8 +30,7 @@ from numpy.typing import NDArray
 
 from swarm_env.neighbors import k_nearest
 from swarm_env.validation import require_choice, require_cosine, require_int, require_positive
-from training.fastest_path import FastestPathFollower
-from training.shortest_path import ShortestPathFollower
+from training.fastest_path import FOLLOWERS
 from training.symmetry import SYMMETRIES, Turns, symmetry_turns
 from training.vec_env import SwarmVecEnv
 
@@ -183,8 +182,7 @@ class Teacher:
 
     def __init__(self, env: SwarmVecEnv, margin: float, replan_every: int = 10, kind: str = "shortest") -> None:
         self.env = env
-        follower = FastestPathFollower if kind == "fastest" else ShortestPathFollower
-        self.follower = follower(margin=margin, replan_every=replan_every)
+        self.follower = FOLLOWERS[kind](margin=margin, replan_every=replan_every)
         self.follower.reset_sim(env.sim)
         self.hook: Callable[[NDArray[np.intp]], None] = self._update
         env.reset_hooks.append(self.hook)

@@ -55,8 +55,7 @@ from swarm_env.config import ScenarioConfig
 from swarm_env.fileio import atomic_write_text, check_output_folder
 from swarm_env.sim import LayoutSampler, SwarmSim
 from training import evaluation
-from training.fastest_path import FastestPathFollower
-from training.shortest_path import ShortestPathFollower
+from training.fastest_path import FOLLOWERS
 from training.suite_report import command_meta, pct, render_markdown, verdict_counts, write_outputs
 from training.suite_rows import ROWS, SUITE_SEED_LOW, Row, select_rows
 
@@ -84,10 +83,8 @@ BARS: dict[str, float] = {
 # -- policies ------------------------------------------------------------------------------------------
 def make_policy(spec: str) -> Any:
     """A policy from its spec: a baseline of ``BASELINES`` or the path of a trained model."""
-    if spec == "shortest":
-        return ShortestPathFollower()
-    if spec == "fastest":
-        return FastestPathFollower()
+    if spec in FOLLOWERS:
+        return FOLLOWERS[spec]()
     return load_policy(spec)
 
 

@@ -78,7 +78,8 @@ def test_imitation_config_is_checked_and_named():
            ({"stall_clear": -1.0}, "imitation.stall_clear"), ({"still_speed": -0.1}, "imitation.still_speed"),
            ({"symmetry": "ball"}, "imitation.symmetry.*'ball'"), ({"mode_kappa": 0.0}, "imitation.mode_kappa"),
            ({"loss": "mode", "shortfall_weight": 9.0}, "loss = 'mode' fits directions.*shortfall_weight"),
-           ({"fit_threads": -1}, "imitation.fit_threads.*-1")]  # fmt: skip
+           ({"fit_threads": -1}, "imitation.fit_threads.*-1"), ({"fresh_start": 1.5}, "imitation.fresh_start.*1.5"),
+           ({"fresh_start": True}, "imitation.fresh_start.*True")]  # fmt: skip
     for changes, match in bad:
         with pytest.raises(ValueError, match=match):
             ImitationSection(teacher="shortest", **changes)
@@ -458,6 +459,77 @@ def test_the_rollout_disturbance_has_its_spread_and_correlation_time():
     assert abs(trace.std() - 0.5) < 0.01
     lag10 = np.mean(trace[10:] * trace[:-10]) / trace.var()
     assert abs(lag10 - np.exp(-1.0)) < 0.03  # correlation e^-1 after the correlation time
+
+
+def test_a_fresh_start_shows_a_moving_agent_as_one_starting_where_it_stands():
+    """The columns ``imitation.fresh_start`` zeroes are exactly what tells a moving agent from one that starts its
+    episode at the same place at rest: the velocity and history blocks, nothing of the world."""
+    from training.imitation import fresh_columns
+
+    cfg, sampler = families.make_family("trap_U")
+    env = SwarmVecEnv(cfg, 2, sampler=sampler, observer=ObserverConfig(n_rays=8, lags=(5, 10)))
+    sim, observer = env.sim, env.observer
+    sim.reset([3, 4])
+    observer.reset(sim)
+    for _ in range(12):
+        sim.step(np.full((2, sim.N, 2), 0.4))
+        observer.push(sim)
+    moving = observer.features(sim)
+    sim.set_positions(sim.pos.copy())  # the same place, at rest
+    fresh = ResidualObserver(observer.config, 2, sim.N)
+    fresh.reset(sim)
+    at_rest = fresh.features(sim)
+    cols = fresh_columns([env])
+    assert list(cols) == [5, 6, *range(15, 20)]  # velocity, then the history after 8 rays
+    assert np.abs(moving[..., cols]).max() > 0.05
+    zeroed = moving.copy()
+    zeroed[..., cols] = 0.0
+    np.testing.assert_allclose(zeroed, at_rest, atol=1e-6)
+    plain = SwarmVecEnv(cfg, 1, sampler=sampler)
+    with pytest.raises(ValueError, match="fresh_start needs the residual observer"):
+        fresh_columns([plain])
+
+
+def test_a_fresh_start_share_teaches_the_label_where_the_history_is_empty():
+    """One moving agent's observation labelled one way: fitted as it is, the empty-history observation of the same
+    place is left to chance; with a share shown fresh (``imitation.fresh_start``), the student also answers the
+    label there, and the stored observations stay as they were."""
+    import torch as th
+    from stable_baselines3 import PPO
+
+    from training.imitation import _regress, fresh_columns, policy_mean
+
+    cfg, sampler = families.make_family("trap_U")
+    env = SwarmVecEnv(cfg, 1, sampler=sampler, observer=ObserverConfig(n_rays=8, lags=(5, 10)))
+    env.seed(0)
+    env.reset()
+    for _ in range(12):
+        obs, *_ = env.step(np.array([[-1.0, 1.0]]))
+    cols = fresh_columns([env])
+    x = np.tile(obs[:1], (2000, 1))
+    y = np.tile(np.array([[0.0, 1.0]], np.float32), (2000, 1))
+    # Elsewhere, with the same empty history, the label points the other way: the history alone tells them apart.
+    other = x.copy()
+    other[:, cols] = 0.0
+    x_all, y_all = np.concatenate([x, other]), np.concatenate([y, -y])
+    x_all[2000:, 0] += 0.5  # the other place: another distance to the goal
+    stored = x_all.copy()
+    probe = x[:1].copy()
+    probe[:, cols] = 0.0
+
+    def fitted(share: float) -> np.ndarray:
+        th.manual_seed(0)
+        model = PPO("MlpPolicy", env, policy_kwargs={"net_arch": [32, 32]}, seed=0, device="cpu")
+        section = ImitationSection(teacher="shortest", epochs=40, batch_size=500, learning_rate=3e-3, loss="mse",
+                                   fresh_start=share)  # fmt: skip
+        optim = th.optim.Adam(model.policy.parameters(), lr=section.learning_rate)
+        _regress(model.policy, optim, x_all, y_all, section, np.random.default_rng(0), fresh=cols)
+        with th.no_grad():
+            return policy_mean(model.policy, th.as_tensor(probe))[0].numpy()
+
+    assert fitted(0.3)[1] > 0.6
+    np.testing.assert_array_equal(x_all, stored)
+    assert fitted(0.0)[1] < 0.3  # without the share the empty history reads as the other place
 
 
 def test_an_observer_without_velocity_drops_just_those_two_columns():

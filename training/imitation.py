@@ -31,6 +31,7 @@ from numpy.typing import NDArray
 from swarm_env.neighbors import k_nearest
 from swarm_env.validation import require_choice, require_cosine, require_int, require_positive
 from training.fastest_path import FOLLOWERS
+from training.observation import VELOCITY_COLUMNS
 from training.symmetry import SYMMETRIES, Turns, symmetry_turns
 from training.vec_env import SwarmVecEnv
 
@@ -129,6 +130,12 @@ class ImitationSection:
     #: weights; the labels are directions either way. The shipped model rolls out by the teacher's 0.85 and
     #: acts by 1 (README, "The fifth version").
     rollout_path_agree: float | None = None
+    #: The share (0-1) of each fitted batch whose observations show the velocity and history blocks as at an
+    #: episode's start (zero: no motion yet, no history lived), their labels kept: the teacher's label depends on
+    #: the world, not on the agent's past. A student that leans on its own past motion (the copycat problem,
+    #: README) sees an empty history once an episode, and that first step decides much of what it loses (README,
+    #: "The first step decides"; measured no better). Needs the residual observer; 0: none.
+    fresh_start: float = 0.0
 
     @property
     def shortfall_on_travel(self) -> bool:
@@ -162,6 +169,10 @@ class ImitationSection:
         require_positive("imitation.stall_distance", self.stall_distance)
         require_positive("imitation.stall_clear", self.stall_clear, allow_zero=True)
         require_positive("imitation.still_speed", self.still_speed, allow_zero=True)
+        if not (isinstance(self.fresh_start, int | float) and not isinstance(self.fresh_start, bool)
+                and 0 <= self.fresh_start <= 1):  # fmt: skip
+            raise ValueError(f"imitation.fresh_start must be a number in [0, 1], got {self.fresh_start!r}")
+        object.__setattr__(self, "fresh_start", float(self.fresh_start))
         require_int("imitation.noise_steps", self.noise_steps)
         require_positive("imitation.learning_rate", self.learning_rate)
         if not 0 < self.final_lr_fraction <= 1:
@@ -271,6 +282,7 @@ def imitate(model: Any, venv: Any, cfg: ImitationSection, seed: int) -> list[dic
     if rollout_rule and not path_action:
         raise ValueError("imitation.rollout_path_agree sets the path rule: it needs the observer's action = 'path'")
     saved_rules = [(env, env.observer.config) for env in envs] if rollout_rule else []  # empty: nothing to swap
+    fresh = fresh_columns(envs) if cfg.fresh_start > 0 else None
     teachers = [Teacher(env, cfg.margin, cfg.replan_every, cfg.teacher) for env in envs]
     params = [*policy.features_extractor.parameters(), *policy.mlp_extractor.policy_net.parameters()]
     params += list(policy.action_net.parameters())
@@ -335,7 +347,7 @@ def imitate(model: Any, venv: Any, cfg: ImitationSection, seed: int) -> list[dic
             force = None if data_f is None else data_f[:filled]
             weight = None if data_w is None else data_w[:filled]
             with torch_threads(cfg.fit_threads):
-                loss = _regress(policy, optim, data_x[:filled], data_y[:filled], cfg, rng, force, weight, turns)
+                loss = _regress(policy, optim, data_x[:filled], data_y[:filled], cfg, rng, force, weight, turns, fresh)
             rows.append(
                 {
                     "iteration": it,
@@ -369,6 +381,21 @@ def imitate(model: Any, venv: Any, cfg: ImitationSection, seed: int) -> list[dic
         rows.append({"value_round": r, "value_loss": loss, "fit_s": time.perf_counter() - t0})
         log.info("value warm-up %d/%d: loss %.4f (%.0f s)", r + 1, cfg.value_rounds, loss, rows[-1]["fit_s"])
     return rows
+
+
+def fresh_columns(envs: list[SwarmVecEnv]) -> NDArray[np.intp]:
+    """The observation's columns an agent at an episode's start sees as zero: its velocity and history blocks
+    (``training.observation``), the same in every component of the mixture."""
+    configs = [None if env.observer is None else env.observer.config for env in envs]
+    if configs[0] is None or any(c != configs[0] for c in configs):
+        raise ValueError("imitation.fresh_start needs the residual observer, the same in every mixture component")
+    config = envs[0].observer.config
+    cols = list(range(VELOCITY_COLUMNS.start, VELOCITY_COLUMNS.stop)) if config.velocity else []
+    history = config.blocks().get("history")
+    cols += [] if history is None else list(range(history.start, history.stop))
+    if not cols:
+        raise ValueError("imitation.fresh_start needs the observer's velocity or history block")
+    return np.asarray(cols, np.intp)
 
 
 def _fit_value(model: Any, venv: Any, obs: NDArray[np.float32], cfg: ImitationSection,
@@ -416,11 +443,13 @@ def _fit_value(model: Any, venv: Any, obs: NDArray[np.float32], cfg: ImitationSe
 
 def _regress(policy: Any, optim: Any, x: NDArray[np.float32], y: NDArray[np.float32], cfg: ImitationSection,
              rng: np.random.Generator, force: NDArray[np.float32] | None = None,
-             weight: NDArray[np.float32] | None = None, turns: Turns | None = None) -> float:  # fmt: skip
+             weight: NDArray[np.float32] | None = None, turns: Turns | None = None,
+             fresh: NDArray[np.intp] | None = None) -> float:  # fmt: skip
     """``cfg.epochs`` passes of regression (``cfg.loss``: squared or absolute error) of the policy's mean on ``y``
     (``force``: the field's force beside each label, ``(M, dim)`` m/s, for ``shortfall_axis = "travel"``;
     ``weight``: each label's weight ``(M,)`` in the loss, default 1; ``turns``: each batch's samples turned by
-    random elements of that symmetry group); the last pass's mean loss."""
+    random elements of that symmetry group; ``fresh``: the columns zeroed in a share ``cfg.fresh_start`` of each
+    batch, ``fresh_columns``); the last pass's mean loss."""
     import torch as th
 
     xt, yt = th.as_tensor(x), th.as_tensor(y)
@@ -448,6 +477,9 @@ def _regress(policy: Any, optim: Any, x: NDArray[np.float32], y: NDArray[np.floa
                 yb = th.gather(yb, 1, maps["act_index"][g]) * maps["act_sign"][g]
                 if axis is not None:
                     axis = th.gather(axis, 1, maps["act_index"][g]) * maps["act_sign"][g]
+            if fresh is not None:  # drawn only when on, so that the default keeps the weights of earlier versions
+                start = th.as_tensor(rng.random(len(batch)) < cfg.fresh_start)
+                xb[start.nonzero()[:, :1], th.as_tensor(fresh)[None, :]] = 0.0
             pred = policy_mean(policy, xb)
             err = pred - yb
             if cfg.loss == "mode":

@@ -23,13 +23,12 @@ from typing import Any
 
 import numpy as np
 
-from baselines.metrics import wilson_interval
 from swarm_env.fileio import check_output_folder
 from swarm_env.sim import SwarmSim
 from training.evaluation import run_episodes
 from training.shortest_path import ShortestPathFollower
 from training.suite import EPISODES, as_sim_policy, make_policy, parse_policies
-from training.suite_report import command_meta, write_report
+from training.suite_report import command_meta, count_rate, write_report
 from training.suite_rows import ROWS
 
 #: An agent that moved less than ``STILL`` m over its last ``STILL_STEPS`` steps stands still.
@@ -43,14 +42,6 @@ def _run(sim: SwarmSim, policy: Any) -> tuple[np.ndarray, np.ndarray]:
     path = [sim.pos.copy()]
     ep = run_episodes(sim, policy, on_step=lambda s: path.append(s.pos.copy()))
     return np.asarray(path), ep["success"] > 0
-
-
-def _rate(k: int, n: int) -> dict[str, Any]:
-    """``k`` of ``n`` with the rate and its Wilson 95 % interval (None where ``n`` is 0)."""
-    if not n:
-        return {"k": 0, "n": 0, "rate": None, "low": None, "high": None}
-    rate, low, high = wilson_interval(int(k), int(n))
-    return {"k": int(k), "n": int(n), "rate": float(rate), "low": float(low), "high": float(high)}
 
 
 def rescue(row_name: str, policy: Any, episodes: int = EPISODES, skip: int = 0) -> dict[str, Any]:
@@ -86,14 +77,14 @@ def rescue(row_name: str, policy: Any, episodes: int = EPISODES, skip: int = 0) 
         "row": row_name,
         "episodes": len(seeds),
         "seeds": [seeds[0], seeds[-1]],
-        "policy_success": _rate(int(success.sum()), len(seeds)),
+        "policy_success": count_rate(int(success.sum()), len(seeds)),
         "failures": int(failed.size),
-        "still": _rate(int(still.sum()), int(failed.size)),
-        "freed": _rate(int(freed.sum()), int(failed.size)),
-        "freed_of_still": _rate(int((freed & still).sum()), int(still.sum())),
-        "field_above_u_max": _rate(int(above.sum()), int(failed.size)),
+        "still": count_rate(int(still.sum()), int(failed.size)),
+        "freed": count_rate(int(freed.sum()), int(failed.size)),
+        "freed_of_still": count_rate(int((freed & still).sum()), int(still.sum())),
+        "field_above_u_max": count_rate(int(above.sum()), int(failed.size)),
         "goal_distance_m": [round(float(np.min(dist)), 3), round(float(np.max(dist)), 3)] if failed.size else None,
-        "teacher_success": _rate(int(teacher.sum()), len(seeds)),
+        "teacher_success": count_rate(int(teacher.sum()), len(seeds)),
         "failed_seeds": [int(seeds[i]) for i in failed],
         "failed_freed": [bool(f) for f in freed],
     }

@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from baselines.metrics import wilson_interval
 from swarm_env.fileio import atomic_write_text
 
 
@@ -154,6 +155,14 @@ def write_outputs(out: Path, res: dict[str, Any], meta: dict[str, Any]) -> None:
     atomic_write_text(out / "suite.json", json.dumps(payload, indent=1, allow_nan=False) + "\n")
     atomic_write_text(out / "suite.csv", render_csv(res))
     atomic_write_text(out / "suite.md", render_markdown(res, meta))
+
+
+def count_rate(k: int, n: int) -> dict[str, Any]:
+    """``k`` of ``n`` with the rate and its Wilson 95 % interval (None where ``n`` is 0)."""
+    if not n:
+        return {"k": 0, "n": 0, "rate": None, "low": None, "high": None}
+    rate, low, high = wilson_interval(int(k), int(n))
+    return {"k": int(k), "n": int(n), "rate": float(rate), "low": float(low), "high": float(high)}
 
 
 def command_meta(module: str, argv: Sequence[str] | None, started: float) -> dict[str, Any]:

@@ -176,3 +176,32 @@ def test_help_says_models_are_data(capsys):
     for parser in (cli.build_parser(), __import__("baselines.evaluate", fromlist=["x"]).build_parser()):
         text = parser.format_help()
         assert "code-free data" in " ".join(text.split())
+
+
+def test_a_relu_network_saves_its_activation_and_loads_as_trained(tmp_path):
+    """``ppo.activation = "relu"``: the model is built with ReLU layers, its archive says so, and the policy rebuilt
+    from the archive (as data) acts as the trained model; an archive without the key is SB3's tanh."""
+    from swarm_env.scenarios import get_scenario
+    from training.builders import make_model
+    from training.checkpoints import atomic_save_model
+    from training.config import config_from_mapping
+    from training.vec_env import SwarmVecEnv
+
+    cfg = config_from_mapping({"ppo": {"activation": "relu", "net_arch": [16, 16], "batch_size": 64}})
+    scenario = get_scenario("single_robot")
+    model = make_model(cfg, SwarmVecEnv(scenario, 2), None)
+    assert any(isinstance(m, torch.nn.ReLU) for m in model.policy.mlp_extractor.policy_net)
+    path = tmp_path / "relu.zip"
+    atomic_save_model(model, path, cfg)
+    archive = read_archive(path)
+    assert archive.spec.activation == "relu"
+    loaded = trained.load(path)
+    assert any(isinstance(m, torch.nn.ReLU) for m in loaded.model.mlp_extractor.policy_net)
+    obs = np.random.default_rng(0).normal(size=(64, loaded.obs_dim)).astype(np.float32)
+    want = np.clip(model.predict(obs, deterministic=True)[0], -loaded.u_max, loaded.u_max)
+    np.testing.assert_array_equal(loaded.act_batch(obs), want)
+    assert read_archive(SHIPPED / "model.zip").spec.activation == "tanh"
+    with pytest.raises(ValueError, match=r"ppo.activation must be one of \['tanh', 'relu'\], got 'gelu'"):
+        config_from_mapping({"ppo": {"activation": "gelu"}})
+    with pytest.raises(ValueError, match="runs with train.backend 'sb3' only"):
+        config_from_mapping({"ppo": {"activation": "relu"}, "train": {"backend": "rllib"}})

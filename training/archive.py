@@ -48,6 +48,18 @@ MAX_ARCHIVE_MEMBERS = len(MEMBERS)
 COUNTERS = ("num_timesteps", "_n_updates", "_episode_num")
 
 
+#: The hidden layers' activation of a policy network, by name: SB3's default ``tanh`` (every archive without one), or
+#: ``relu``.
+ACTIVATIONS = ("tanh", "relu")
+
+
+def activation_fn(name: str) -> Any:
+    """The torch module class of the activation ``name`` (one of ``ACTIVATIONS``)."""
+    import torch as th
+
+    return {"tanh": th.nn.Tanh, "relu": th.nn.ReLU}[name]
+
+
 @dataclass(frozen=True)
 class ModelSpec:
     """What rebuilds the policy network: observation size, action dimension and bound, and the PPO section's
@@ -63,9 +75,13 @@ class ModelSpec:
     #: The residual observer's settings (``training.observation.ObserverConfig`` as a plain mapping) of a model
     #: that reads the observer instead of the env's observation; None for the others.
     observer: Mapping[str, Any] | None = None
+    #: The hidden layers' activation (``ACTIVATIONS``).
+    activation: str = "tanh"
 
     def __post_init__(self) -> None:
-        from swarm_env.validation import require_finite, require_int
+        from swarm_env.validation import require_choice, require_finite, require_int
+
+        require_choice("activation", self.activation, ACTIVATIONS)
 
         require_int("obs_dim", self.obs_dim)
         if self.dim not in (2, 3) or isinstance(self.dim, bool):
@@ -279,6 +295,7 @@ def _spec_beside(path: Path) -> ModelSpec:
                 goal_features=ppo.goal_features,
                 use_sde=ppo.use_sde,
                 observer=None if observer is None else observer.to_mapping(),
+                activation=ppo.activation,
             )
     raise _fail(path, f"no {META} entry and no config.toml with scenario.toml beside it")
 
@@ -336,6 +353,8 @@ def spaces(spec: ModelSpec) -> tuple[Any, Any]:
 def policy_kwargs(spec: ModelSpec) -> dict[str, Any]:
     """SB3 ``policy_kwargs`` for the network of ``spec``."""
     kwargs: dict[str, Any] = {"net_arch": list(spec.net_arch), "log_std_init": spec.log_std_init}
+    if spec.activation != "tanh":  # SB3's default
+        kwargs["activation_fn"] = activation_fn(spec.activation)
     if spec.observer is not None:
         from training.features import ObserverFeatures
 

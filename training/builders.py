@@ -97,6 +97,10 @@ def make_model(cfg: TrainConfig, venv: SwarmVecEnv, tb_dir: Path | None) -> Any:
 
     p = dataclasses.asdict(cfg.ppo)
     policy_kwargs: dict[str, Any] = {"net_arch": list(p.pop("net_arch")), "log_std_init": p.pop("log_std_init")}
+    if p.pop("activation") != "tanh":  # SB3's default
+        from training.archive import activation_fn
+
+        policy_kwargs["activation_fn"] = activation_fn(cfg.ppo.activation)
     observer = observer_config(cfg.env)
     if observer is not None:
         from training.features import ObserverFeatures

@@ -33,6 +33,7 @@ def model_spec(cfg: TrainConfig, model: Any) -> ModelSpec:
         goal_features=cfg.ppo.goal_features,
         use_sde=cfg.ppo.use_sde,
         observer=None if observer_config(cfg.env) is None else observer_config(cfg.env).to_mapping(),
+        activation=cfg.ppo.activation,
     )
 
 

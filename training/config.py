@@ -15,6 +15,7 @@ from typing import Any
 from swarm_env.fileio import atomic_write_text
 from swarm_env.toml_io import parse_toml_value, read_toml
 from swarm_env.validation import dataclass_from_mapping, require_choice, require_int, require_positive
+from training.archive import ACTIVATIONS
 from training.families import family_names
 from training.imitation import ImitationSection
 from training.vec_env import PROGRESS_MODES, TRAIN_SEED_LOW
@@ -115,6 +116,8 @@ class PPOSection:
     net_arch: tuple[int, ...] = (64, 64)
     #: Feed the network the goal's unit direction and log distance too (``training.features``).
     goal_features: bool = True
+    #: The hidden layers' activation: ``tanh`` (SB3's default) or ``relu`` (``training.archive.ACTIVATIONS``).
+    activation: str = "tanh"
 
     def __post_init__(self) -> None:
         for name in ("learning_rate", "gamma", "gae_lambda", "clip_range", "max_grad_norm"):
@@ -125,6 +128,7 @@ class PPOSection:
             require_int(f"ppo.{name}", getattr(self, name))
         if not self.gamma <= 1 or not self.gae_lambda <= 1:
             raise ValueError(f"ppo.gamma and ppo.gae_lambda must be <= 1, got {self.gamma}, {self.gae_lambda}")
+        require_choice("ppo.activation", self.activation, ACTIVATIONS)
         arch = tuple(self.net_arch)
         for i, n in enumerate(arch):
             require_int(f"ppo.net_arch[{i}]", n)
@@ -207,6 +211,9 @@ class TrainConfig:
     def __post_init__(self) -> None:
         if self.imitation.teacher and self.train.backend != "sb3":
             raise ValueError(f"imitation runs with train.backend 'sb3' only, got {self.train.backend!r}")
+        if self.ppo.activation != "tanh" and self.train.backend != "sb3":
+            raise ValueError(f"ppo.activation = {self.ppo.activation!r} runs with train.backend 'sb3' only (RLlib's "
+                             f"policies here are tanh), got {self.train.backend!r}")  # fmt: skip
         if self.train.total_steps == 0 and not self.imitation.teacher:
             raise ValueError("train.total_steps = 0 trains nothing: give a positive total_steps or imitation.teacher")
 

@@ -70,6 +70,10 @@ def train_lstm(cfg: TrainConfig, steps: int, lstm: int) -> tuple[Any, float]:
 
     p = dataclasses.asdict(cfg.ppo)
     kwargs = {"net_arch": list(p.pop("net_arch")), "log_std_init": p.pop("log_std_init"), "lstm_hidden_size": lstm}
+    if p.pop("activation") != "tanh":  # SB3's default
+        from training.archive import activation_fn
+
+        kwargs["activation_fn"] = activation_fn(cfg.ppo.activation)
     p.pop("goal_features")
     model = RecurrentPPO(
         "MlpLstmPolicy",

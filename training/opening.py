@@ -14,18 +14,17 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from swarm_env.fileio import check_output_folder
 from swarm_env.sim import SwarmSim
+from training.row_probe import probe_parser, run_probe
 from training.shortest_path import ShortestPathFollower
-from training.suite import EPISODES, as_sim_policy, make_policy, parse_policies
-from training.suite_report import command_meta, count_rate, write_report
+from training.suite import EPISODES, as_sim_policy
+from training.suite_report import count_rate
 from training.suite_rows import ROWS
 
 #: A first drift turned more than this many degrees off the goal's direction has a side (left or right).
@@ -136,38 +135,24 @@ def _steps(text: str) -> list[int]:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m training.opening", description=__doc__.split("\n\n")[0])
-    p.add_argument("--row", required=True, help="a 2-D suite row (python -m training.suite --list)")
-    p.add_argument("--policy", required=True, help="the policy: [LABEL=]PATH of a model, or a scripted baseline")
+    p = probe_parser("python -m training.opening", __doc__.split("\n\n")[0],
+                     "a 2-D suite row (python -m training.suite --list)", "opening")  # fmt: skip
     p.add_argument("--teacher-steps", type=_steps, default=[0, 1, 5, 10], help="openings K (default 0,1,5,10)")
-    p.add_argument("--out", required=True, help="output folder (opening.md, opening.json)")
-    p.add_argument("--episodes", type=int, default=EPISODES, help=f"episodes (default {EPISODES})")
-    p.add_argument("--skip", type=int, default=0, help="leave out the row's first K seeds (default 0)")
-    p.add_argument("--overwrite", action="store_true", help="write into an existing non-empty output folder")
     return p
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """The opening probe's entry point; returns the exit status (2 for bad input)."""
     args = build_parser().parse_args(argv)
-    try:
-        out = Path(args.out)
-        check_output_folder(out, args.overwrite)
-        if args.episodes < 1 or args.skip < 0:
-            raise ValueError(f"--episodes must be >= 1 and --skip >= 0, got {args.episodes} and {args.skip}")
-        ((label, spec),) = parse_policies([args.policy]).items()
-        t0 = time.perf_counter()
-        res = opening(args.row, make_policy(spec), args.teacher_steps, args.episodes, args.skip)
-        res = {**res, "policy": label, "policy_path": spec}
-        meta = command_meta("training.opening", argv, t0)
-        write_report(out, "opening", res, meta, render_markdown(res, meta))
-    except ValueError as err:
-        print(f"training.opening: error: {err}", file=sys.stderr)
+    res = run_probe("training.opening", "opening", args, argv,
+                    lambda policy: opening(args.row, policy, args.teacher_steps, args.episodes, args.skip),
+                    render_markdown)  # fmt: skip
+    if res is None:
         return 2
     rates = ", ".join(f"K={k}: {100 * r['rate']:.1f} %" for k, r in res["teacher_steps"].items())
     side = res["first_side"]
     print(f"{rates}; the teacher: {100 * res['teacher_success']['rate']:.1f} %; first step's side as the teacher's: "
-          f"{side['k']} / {side['n']}; report: {out / 'opening.md'}")  # fmt: skip
+          f"{side['k']} / {side['n']}; report: {Path(args.out) / 'opening.md'}")  # fmt: skip
     return 0
 
 

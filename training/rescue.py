@@ -16,19 +16,18 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from swarm_env.fileio import check_output_folder
 from swarm_env.sim import SwarmSim
 from training.evaluation import run_episodes
+from training.row_probe import probe_parser, run_probe
 from training.shortest_path import ShortestPathFollower
-from training.suite import EPISODES, as_sim_policy, make_policy, parse_policies
-from training.suite_report import command_meta, count_rate, write_report
+from training.suite import EPISODES, as_sim_policy
+from training.suite_report import count_rate
 from training.suite_rows import ROWS
 
 #: An agent that moved less than ``STILL`` m over its last ``STILL_STEPS`` steps stands still.
@@ -117,33 +116,19 @@ def render_markdown(res: dict[str, Any], meta: dict[str, Any]) -> str:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m training.rescue", description=__doc__.split("\n\n")[0])
-    p.add_argument("--row", required=True, help="a suite row of one agent (python -m training.suite --list)")
-    p.add_argument("--policy", required=True, help="the policy: [LABEL=]PATH of a model, or a scripted baseline")
-    p.add_argument("--out", required=True, help="output folder (rescue.md, rescue.json)")
-    p.add_argument("--episodes", type=int, default=EPISODES, help=f"episodes (default {EPISODES})")
-    p.add_argument("--skip", type=int, default=0, help="leave out the row's first K seeds (default 0)")
-    p.add_argument("--overwrite", action="store_true", help="write into an existing non-empty output folder")
-    return p
+    return probe_parser("python -m training.rescue", __doc__.split("\n\n")[0],
+                        "a suite row of one agent (python -m training.suite --list)", "rescue")  # fmt: skip
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """The rescue's entry point; returns the exit status (2 for bad input)."""
     args = build_parser().parse_args(argv)
-    try:
-        out = Path(args.out)
-        check_output_folder(out, args.overwrite)
-        if args.episodes < 1 or args.skip < 0:
-            raise ValueError(f"--episodes must be >= 1 and --skip >= 0, got {args.episodes} and {args.skip}")
-        ((label, spec),) = parse_policies([args.policy]).items()
-        t0 = time.perf_counter()
-        res = {**rescue(args.row, make_policy(spec), args.episodes, args.skip), "policy": label, "policy_path": spec}
-        meta = command_meta("training.rescue", argv, t0)
-        write_report(out, "rescue", res, meta, render_markdown(res, meta))
-    except ValueError as err:
-        print(f"training.rescue: error: {err}", file=sys.stderr)
+    res = run_probe("training.rescue", "rescue", args, argv,
+                    lambda policy: rescue(args.row, policy, args.episodes, args.skip), render_markdown)  # fmt: skip
+    if res is None:
         return 2
-    print(f"{res['failures']} failures, {res['freed']['k']} freed by the teacher; report: {out / 'rescue.md'}")
+    report = Path(args.out) / "rescue.md"
+    print(f"{res['failures']} failures, {res['freed']['k']} freed by the teacher; report: {report}")
     return 0
 
 

@@ -53,11 +53,12 @@ COUNTERS = ("num_timesteps", "_n_updates", "_episode_num")
 ACTIVATIONS = ("tanh", "relu")
 
 
-def activation_fn(name: str) -> Any:
-    """The torch module class of the activation ``name`` (one of ``ACTIVATIONS``)."""
+def activation_kwargs(name: str) -> dict[str, Any]:
+    """SB3 ``policy_kwargs`` for the activation ``name`` (one of ``ACTIVATIONS``): none for tanh, SB3's default, so
+    that the networks of earlier versions are built exactly as before."""
     import torch as th
 
-    return {"tanh": th.nn.Tanh, "relu": th.nn.ReLU}[name]
+    return {} if name == "tanh" else {"activation_fn": {"relu": th.nn.ReLU}[name]}
 
 
 @dataclass(frozen=True)
@@ -353,8 +354,7 @@ def spaces(spec: ModelSpec) -> tuple[Any, Any]:
 def policy_kwargs(spec: ModelSpec) -> dict[str, Any]:
     """SB3 ``policy_kwargs`` for the network of ``spec``."""
     kwargs: dict[str, Any] = {"net_arch": list(spec.net_arch), "log_std_init": spec.log_std_init}
-    if spec.activation != "tanh":  # SB3's default
-        kwargs["activation_fn"] = activation_fn(spec.activation)
+    kwargs.update(activation_kwargs(spec.activation))
     if spec.observer is not None:
         from training.features import ObserverFeatures
 

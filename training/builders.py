@@ -11,6 +11,7 @@ from typing import Any
 from swarm_env.config import ScenarioConfig
 from swarm_env.scenarios import get_scenario
 from swarm_env.sim import LayoutSampler
+from training.archive import activation_kwargs
 from training.config import EnvSection, TrainConfig
 from training.families import FAMILIES, make_family
 from training.vec_env import SwarmVecEnv
@@ -97,10 +98,7 @@ def make_model(cfg: TrainConfig, venv: SwarmVecEnv, tb_dir: Path | None) -> Any:
 
     p = dataclasses.asdict(cfg.ppo)
     policy_kwargs: dict[str, Any] = {"net_arch": list(p.pop("net_arch")), "log_std_init": p.pop("log_std_init")}
-    if p.pop("activation") != "tanh":  # SB3's default
-        from training.archive import activation_fn
-
-        policy_kwargs["activation_fn"] = activation_fn(cfg.ppo.activation)
+    policy_kwargs.update(activation_kwargs(p.pop("activation")))
     observer = observer_config(cfg.env)
     if observer is not None:
         from training.features import ObserverFeatures

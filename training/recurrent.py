@@ -66,14 +66,12 @@ def train_lstm(cfg: TrainConfig, steps: int, lstm: int) -> tuple[Any, float]:
     """RecurrentPPO on ``cfg``'s env for ``steps`` agent-steps; (model, wall seconds)."""
     from sb3_contrib import RecurrentPPO
 
+    from training.archive import activation_kwargs
     from training.builders import make_vec_env
 
     p = dataclasses.asdict(cfg.ppo)
     kwargs = {"net_arch": list(p.pop("net_arch")), "log_std_init": p.pop("log_std_init"), "lstm_hidden_size": lstm}
-    if p.pop("activation") != "tanh":  # SB3's default
-        from training.archive import activation_fn
-
-        kwargs["activation_fn"] = activation_fn(cfg.ppo.activation)
+    kwargs.update(activation_kwargs(p.pop("activation")))
     p.pop("goal_features")
     model = RecurrentPPO(
         "MlpLstmPolicy",

@@ -72,6 +72,12 @@ def require_cosine(name: str, value: Any) -> None:
         raise ValueError(f"{name} must be a cosine in [-1, 1], got {short_repr(value)}")
 
 
+def require_fraction(name: str, value: Any) -> None:
+    """Raise unless ``value`` is a real number (not a bool) in [0, 1]."""
+    if isinstance(value, bool) or not isinstance(value, int | float) or not 0.0 <= value <= 1.0:
+        raise ValueError(f"{name} must be a fraction in [0, 1], got {short_repr(value)}")
+
+
 def require_at_most(name: str, value: Any, maximum: int) -> None:
     """Raise unless the integer ``value`` is at most ``maximum`` (a bound on a size that memory grows with)."""
     if value > maximum:

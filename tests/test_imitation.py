@@ -69,7 +69,8 @@ def test_teacher_maps_follow_the_worlds_that_reset():
 def test_imitation_config_is_checked_and_named():
     with pytest.raises(ValueError, match="imitation.teacher"):
         ImitationSection(teacher="oracle")
-    bad = [({"beta_decay": 1.5}, "imitation.beta_decay"), ({"final_lr_fraction": 0.0}, "imitation.final_lr_fraction"),
+    bad = [({"beta_decay": 1.5}, "imitation.beta_decay"), ({"beta_decay": "0.5"}, "imitation.beta_decay.*0.5"),
+           ({"final_lr_fraction": 0.0}, "imitation.final_lr_fraction"),
            ({"replan_every": -1}, "imitation.replan_every"), ({"loss": "huber"}, "imitation.loss.*'huber'"),
            ({"action_noise": -0.1}, "imitation.action_noise.*-0.1"), ({"noise_steps": 0}, "imitation.noise_steps"),
            ({"shortfall_weight": 0.5}, "imitation.shortfall_weight.*0.5"),

@@ -29,7 +29,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from swarm_env.neighbors import k_nearest
-from swarm_env.validation import require_choice, require_cosine, require_int, require_positive
+from swarm_env.validation import require_choice, require_cosine, require_fraction, require_int, require_positive
 from training.fastest_path import FOLLOWERS
 from training.observation import VELOCITY_COLUMNS
 from training.symmetry import SYMMETRIES, Turns, symmetry_turns
@@ -169,17 +169,14 @@ class ImitationSection:
         require_positive("imitation.stall_distance", self.stall_distance)
         require_positive("imitation.stall_clear", self.stall_clear, allow_zero=True)
         require_positive("imitation.still_speed", self.still_speed, allow_zero=True)
-        if not (isinstance(self.fresh_start, int | float) and not isinstance(self.fresh_start, bool)
-                and 0 <= self.fresh_start <= 1):  # fmt: skip
-            raise ValueError(f"imitation.fresh_start must be a number in [0, 1], got {self.fresh_start!r}")
+        require_fraction("imitation.fresh_start", self.fresh_start)
         object.__setattr__(self, "fresh_start", float(self.fresh_start))
         require_int("imitation.noise_steps", self.noise_steps)
         require_positive("imitation.learning_rate", self.learning_rate)
         if not 0 < self.final_lr_fraction <= 1:
             raise ValueError(f"imitation.final_lr_fraction must be in (0, 1], got {self.final_lr_fraction!r}")
         require_positive("imitation.margin", self.margin, allow_zero=True)
-        if not 0 <= self.beta_decay <= 1:
-            raise ValueError(f"imitation.beta_decay must be in [0, 1], got {self.beta_decay!r}")
+        require_fraction("imitation.beta_decay", self.beta_decay)
 
 
 def sub_envs(venv: Any) -> list[SwarmVecEnv]:
@@ -462,6 +459,7 @@ def _regress(policy: Any, optim: Any, x: NDArray[np.float32], y: NDArray[np.floa
             raise ValueError("shortfall_axis = 'travel' needs the field's force beside every label")
         axis_t = yt + th.as_tensor(force)
     maps = None if turns is None else turns.torch()
+    fresh_t = None if fresh is None else th.as_tensor(fresh)[None, :]
     policy.set_training_mode(True)
     loss_sum, count = 0.0, 0
     for _ in range(cfg.epochs):
@@ -477,9 +475,9 @@ def _regress(policy: Any, optim: Any, x: NDArray[np.float32], y: NDArray[np.floa
                 yb = th.gather(yb, 1, maps["act_index"][g]) * maps["act_sign"][g]
                 if axis is not None:
                     axis = th.gather(axis, 1, maps["act_index"][g]) * maps["act_sign"][g]
-            if fresh is not None:  # drawn only when on, so that the default keeps the weights of earlier versions
+            if fresh_t is not None:  # drawn only when on, so that the default keeps the weights of earlier versions
                 start = th.as_tensor(rng.random(len(batch)) < cfg.fresh_start)
-                xb[start.nonzero()[:, :1], th.as_tensor(fresh)[None, :]] = 0.0
+                xb[start.nonzero()[:, :1], fresh_t] = 0.0
             pred = policy_mean(policy, xb)
             err = pred - yb
             if cfg.loss == "mode":

@@ -31,9 +31,8 @@ from training.suite_rows import ROWS
 TURNED = 20.0
 
 
-def _success(row: Any, seeds: list[int], policy: Any, teacher_steps: int) -> np.ndarray:
-    """Whether every agent of each world ``(E,)`` arrives within the horizon, the teacher acting its first
-    ``teacher_steps`` steps and ``policy`` (``None``: the teacher throughout) the rest."""
+def _start(row: Any, seeds: list[int], policy: Any) -> tuple[SwarmSim, ShortestPathFollower]:
+    """The row's worlds of ``seeds`` at their starts, with the teacher and ``policy`` (``None``: none) reset on them."""
     cfg, sampler = row.build()
     sim = SwarmSim(cfg, len(seeds), sampler=sampler)
     sim.reset(seeds)
@@ -41,6 +40,14 @@ def _success(row: Any, seeds: list[int], policy: Any, teacher_steps: int) -> np.
     teacher.reset_sim(sim)
     if policy is not None:
         policy.reset_sim(sim)
+    return sim, teacher
+
+
+def _success(row: Any, seeds: list[int], policy: Any, teacher_steps: int) -> np.ndarray:
+    """Whether every agent of each world ``(E,)`` arrives within the horizon, the teacher acting its first
+    ``teacher_steps`` steps and ``policy`` (``None``: the teacher throughout) the rest."""
+    sim, teacher = _start(row, seeds, policy)
+    cfg = sim.config
     done = np.zeros(sim.B, bool)
     for step in range(cfg.horizon):
         # The policy acts every step, so that its observer's history records the teacher's opening too.
@@ -64,13 +71,8 @@ def _turn(sim: SwarmSim, u: np.ndarray) -> np.ndarray:
 def first_side(row: Any, seeds: list[int], policy: Any) -> dict[str, Any]:
     """Where the teacher's first drift turns more than ``TURNED`` degrees off the goal, how often the policy's
     turns to the same side (``count_rate``)."""
-    cfg, sampler = row.build()
-    sim = SwarmSim(cfg, len(seeds), sampler=sampler)
-    sim.reset(seeds)
-    teacher = ShortestPathFollower()
-    teacher.reset_sim(sim)
-    policy.reset_sim(sim)
-    clip = cfg.u_max
+    sim, teacher = _start(row, seeds, policy)
+    clip = sim.config.u_max
     own = _turn(sim, np.clip(np.asarray(policy.act_sim(sim), float), -clip, clip))
     its = _turn(sim, np.clip(np.asarray(teacher.act_sim(sim), float), -clip, clip))
     turned = np.abs(its) > TURNED

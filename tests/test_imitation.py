@@ -313,7 +313,8 @@ def test_weighted_labels_pull_the_fit_toward_them_and_weights_of_one_change_noth
 
 
 def _one_dagger_iteration(**changes) -> dict:
-    """The row of one teacher-only DAgger iteration (40 steps, 4 cup worlds, a small net) with ``changes``."""
+    """The row of one teacher-only DAgger iteration (40 steps unless changed, 4 cup worlds, a small net) with
+    ``changes``."""
     import torch as th
     from stable_baselines3 import PPO
 
@@ -323,8 +324,8 @@ def _one_dagger_iteration(**changes) -> dict:
     cfg, sampler = families.make_family("cup")
     env = SwarmVecEnv(cfg, 4, sampler=sampler, observer=ObserverConfig(n_rays=8, lags=(5, 10)))
     model = PPO("MlpPolicy", env, policy_kwargs={"net_arch": [16]}, seed=0, device="cpu")
-    section = ImitationSection(teacher="shortest", iterations=1, steps_per_iteration=40, epochs=1, value_rounds=0,
-                               **changes)  # fmt: skip
+    section = ImitationSection(teacher="shortest", iterations=1, epochs=1, value_rounds=0,
+                               **{"steps_per_iteration": 40, **changes})  # fmt: skip
     return imitate(model, env, section, seed=0)[0]
 
 
@@ -365,6 +366,25 @@ def test_dagger_leaves_out_the_labels_of_a_standing_teacher_and_counts_stalls():
     assert still["samples"] == plain["samples"] - round(still["still"] * plain["samples"])
     stalled = _one_dagger_iteration(stall_weight=2.0)
     assert stalled["samples"] == plain["samples"] and 0.0 <= stalled["stalled"] < 1.0
+
+
+def test_the_labels_of_an_episodes_first_step_weigh_the_start_weight(monkeypatch):
+    """With ``start_weight``, the labels taken where a world has just been reset weigh that much in the fit and
+    every other label 1: one per agent of the four worlds at the start, then one per episode begun since."""
+    from training import imitation
+
+    assert "starts" not in _one_dagger_iteration()
+    fits = []
+    real = imitation._regress
+    monkeypatch.setattr(imitation, "_regress", lambda *a, **k: (fits.append(a[7].copy()), real(*a, **k))[1])
+    row = _one_dagger_iteration(start_weight=6.0, steps_per_iteration=240)
+    (weight,) = fits
+    # (an episode that ends at the iteration's last step leaves no first step labelled)
+    assert row["episodes"] >= 1 and row["episodes"] <= row["starts"] <= 4 + row["episodes"], row
+    assert (weight == 6.0).sum() == row["starts"] and ((weight == 6.0) | (weight == 1.0)).all()
+    assert len(weight) == row["samples"]
+    with pytest.raises(ValueError, match=r"imitation.start_weight must be a number >= 1, got 0.5"):
+        ImitationSection(start_weight=0.5)
 
 
 def test_the_observer_tells_a_stall_from_its_history():
@@ -698,3 +718,66 @@ def test_the_copycat_probe_shows_the_second_student_repeating_its_last_push(caps
         copycat.main(["--policy", str(MODELS / "mix_dagger"), "--steps", "a,b"])
     with pytest.raises(SystemExit, match="residual observer"):
         copycat.main(["--policy", str(MODELS / "cup3d_dagger"), "--row", "trap_u", "--episodes", "2"])
+
+
+def test_standardised_inputs_take_the_first_iterations_statistics_and_travel_with_the_weights(tmp_path, monkeypatch):
+    """``ppo.input_norm``: DAgger fixes the observer's standardisation once, to the mean and spread of its first
+    iteration's observations; the archive carries it, and the policy rebuilt from it (as data) acts as trained."""
+    import torch as th
+
+    from training import imitation
+    from training.archive import read_archive
+    from training.builders import make_model, make_vec_env
+    from training.checkpoints import atomic_save_model
+    from training.features import MIN_SPREAD
+
+    cfg = train_config.config_from_mapping({
+        "env": {"family": "cup", "n_worlds": 4, "observer": {"n_rays": 8, "lags": [5, 10]}},
+        "ppo": {"net_arch": [16], "input_norm": True},
+        "imitation": {"teacher": "shortest", "iterations": 2, "steps_per_iteration": 30, "epochs": 1,
+                      "value_rounds": 0},
+        "train": {"total_steps": 0},
+    })  # fmt: skip
+    venv = make_vec_env(cfg.env)
+    model = make_model(cfg, venv, None)
+    seen, real = [], imitation.input_statistics
+    monkeypatch.setattr(imitation, "input_statistics", lambda x, turns=None: (seen.append(x.copy()), real(x, turns))[1])
+    imitation.imitate(model, venv, cfg.imitation, seed=0)
+    assert len(seen) == 1 and len(seen[0]) == 4 * 30  # the first iteration's labels only, no agent arrives so soon
+    features = model.policy.features_extractor
+    x = seen[0].astype(np.float64)
+    np.testing.assert_allclose(features.shift.numpy(), x.mean(0), atol=1e-5)
+    np.testing.assert_allclose(features.scale.numpy(), 1 / np.maximum(x.std(0), MIN_SPREAD), rtol=1e-4)
+    path = tmp_path / "norm.zip"
+    atomic_save_model(model, path, cfg)
+    assert read_archive(path).spec.input_norm
+    loaded = trained.load(path)
+    obs = np.random.default_rng(0).normal(size=(32, loaded.obs_dim)).astype(np.float32)
+    with th.no_grad():
+        got = loaded.model.extract_features(th.as_tensor(obs), loaded.model.features_extractor).numpy()
+        np.testing.assert_allclose(got, (obs - x.mean(0)) / np.maximum(x.std(0), MIN_SPREAD), rtol=1e-4, atol=1e-4)
+        want = imitation.policy_mean(model.policy, th.as_tensor(obs)).numpy()
+        np.testing.assert_allclose(imitation.policy_mean(loaded.model, th.as_tensor(obs)).numpy(), want, atol=1e-6)
+
+
+def test_standardised_inputs_keep_the_mirror_and_are_refused_where_nothing_sets_them():
+    """The statistics under the mirror symmetry are those of the data and its mirror image together; input_norm
+    without DAgger, with RLlib, on a model without the observer or as a non-boolean is refused by name."""
+    from training.archive import ModelSpec
+    from training.imitation import input_statistics
+    from training.symmetry import Turns
+
+    config = ObserverConfig(n_rays=8, lags=(5, 10))
+    turns = Turns.mirror(config)
+    x = np.random.default_rng(1).normal(0.5, 0.3, (500, config.obs_dim)).astype(np.float32)
+    both = np.concatenate([x, x[:, turns.obs_index[1]] * turns.obs_sign[1]])
+    mean, std = input_statistics(x, turns)
+    np.testing.assert_allclose(mean, both.mean(0, dtype=np.float64), atol=1e-6)
+    np.testing.assert_allclose(std, both.std(0, dtype=np.float64), atol=1e-6)
+    assert np.allclose(mean[turns.obs_sign[1] < 0], 0.0)  # an across component averages out with its mirror
+    with pytest.raises(ValueError, match="ppo.input_norm takes its statistics from DAgger"):
+        train_config.config_from_mapping({"ppo": {"input_norm": True}, "train": {"total_steps": 64}})
+    with pytest.raises(ValueError, match=r"\[ppo\]: key 'input_norm' must be of type .*bool.*, got 'yes'"):
+        train_config.config_from_mapping({"ppo": {"input_norm": "yes"}})
+    with pytest.raises(ValueError, match="input_norm standardises the residual observer's inputs"):
+        ModelSpec(obs_dim=10, dim=2, u_max=1.0, net_arch=(8,), log_std_init=0.0, goal_features=True, input_norm=True)

@@ -78,11 +78,17 @@ class ModelSpec:
     observer: Mapping[str, Any] | None = None
     #: The hidden layers' activation (``ACTIVATIONS``).
     activation: str = "tanh"
+    #: The observer's inputs standardised by statistics saved with the weights (``training.features``).
+    input_norm: bool = False
 
     def __post_init__(self) -> None:
         from swarm_env.validation import require_choice, require_finite, require_int
 
         require_choice("activation", self.activation, ACTIVATIONS)
+        if not isinstance(self.input_norm, bool):
+            raise ValueError(f"input_norm must be a boolean, got {self.input_norm!r}")
+        if self.input_norm and self.observer is None:
+            raise ValueError("input_norm standardises the residual observer's inputs: it needs an observer")
 
         require_int("obs_dim", self.obs_dim)
         if self.dim not in (2, 3) or isinstance(self.dim, bool):
@@ -297,6 +303,7 @@ def _spec_beside(path: Path) -> ModelSpec:
                 use_sde=ppo.use_sde,
                 observer=None if observer is None else observer.to_mapping(),
                 activation=ppo.activation,
+                input_norm=ppo.input_norm,
             )
     raise _fail(path, f"no {META} entry and no config.toml with scenario.toml beside it")
 
@@ -358,7 +365,10 @@ def policy_kwargs(spec: ModelSpec) -> dict[str, Any]:
     if spec.observer is not None:
         from training.features import ObserverFeatures
 
-        kwargs.update(features_extractor_class=ObserverFeatures, features_extractor_kwargs={"observer": spec.observer})
+        kwargs.update(
+            features_extractor_class=ObserverFeatures,
+            features_extractor_kwargs={"observer": spec.observer, "input_norm": spec.input_norm},
+        )
     elif spec.goal_features:
         from training.features import GoalFeatures
 

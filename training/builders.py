@@ -99,13 +99,16 @@ def make_model(cfg: TrainConfig, venv: SwarmVecEnv, tb_dir: Path | None) -> Any:
     p = dataclasses.asdict(cfg.ppo)
     policy_kwargs: dict[str, Any] = {"net_arch": list(p.pop("net_arch")), "log_std_init": p.pop("log_std_init")}
     policy_kwargs.update(activation_kwargs(p.pop("activation")))
-    observer = observer_config(cfg.env)
+    observer, input_norm = observer_config(cfg.env), p.pop("input_norm")
+    if input_norm and observer is None:
+        raise ValueError("ppo.input_norm standardises the residual observer's inputs: it needs env.observer")
     if observer is not None:
         from training.features import ObserverFeatures
 
         p.pop("goal_features")
         policy_kwargs.update(
-            features_extractor_class=ObserverFeatures, features_extractor_kwargs={"observer": observer.to_mapping()}
+            features_extractor_class=ObserverFeatures,
+            features_extractor_kwargs={"observer": observer.to_mapping(), "input_norm": input_norm},
         )
     elif p.pop("goal_features"):
         from training.features import GoalFeatures

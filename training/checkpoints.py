@@ -34,6 +34,7 @@ def model_spec(cfg: TrainConfig, model: Any) -> ModelSpec:
         use_sde=cfg.ppo.use_sde,
         observer=None if observer_config(cfg.env) is None else observer_config(cfg.env).to_mapping(),
         activation=cfg.ppo.activation,
+        input_norm=cfg.ppo.input_norm,
     )
 
 

@@ -118,6 +118,9 @@ class PPOSection:
     goal_features: bool = True
     #: The hidden layers' activation: ``tanh`` (SB3's default) or ``relu`` (``training.archive.ACTIVATIONS``).
     activation: str = "tanh"
+    #: Standardise the residual observer's inputs by each column's mean and spread in DAgger's first iteration,
+    #: fixed from then on and saved with the weights (``training.features.ObserverFeatures``).
+    input_norm: bool = False
 
     def __post_init__(self) -> None:
         for name in ("learning_rate", "gamma", "gae_lambda", "clip_range", "max_grad_norm"):
@@ -214,6 +217,10 @@ class TrainConfig:
         if self.ppo.activation != "tanh" and self.train.backend != "sb3":
             raise ValueError(f"ppo.activation = {self.ppo.activation!r} runs with train.backend 'sb3' only (RLlib's "
                              f"policies here are tanh), got {self.train.backend!r}")  # fmt: skip
+        if self.ppo.input_norm and (not self.imitation.teacher or self.train.backend != "sb3"):
+            raise ValueError("ppo.input_norm takes its statistics from DAgger's first iteration: it needs "
+                             f"imitation.teacher and train.backend 'sb3', got {self.imitation.teacher!r}, "
+                             f"{self.train.backend!r}")  # fmt: skip
         if self.train.total_steps == 0 and not self.imitation.teacher:
             raise ValueError("train.total_steps = 0 trains nothing: give a positive total_steps or imitation.teacher")
 

@@ -35,14 +35,37 @@ class GoalFeatures(BaseFeaturesExtractor):
         return th.cat([observations, goal / th.clamp(dist, min=1e-6), th.log1p(dist)], dim=-1)
 
 
-class ObserverFeatures(BaseFeaturesExtractor):
-    """The residual observer's goal-frame observation ``(batch, obs_dim)`` passed through unchanged; it
-    carries the observer's settings (``observer``, a mapping of ``ObserverConfig``) inside the saved model,
-    so a loaded policy rebuilds the sensors it was trained with."""
+#: A column's spread is taken as at least this in ``ObserverFeatures.set_statistics``: one nearly constant in the
+#: data it is measured on is scaled at most 100-fold.
+MIN_SPREAD = 1e-2
 
-    def __init__(self, observation_space: gymnasium.spaces.Box, observer: dict | None = None) -> None:
-        super().__init__(observation_space, features_dim=int(observation_space.shape[0]))
+
+class ObserverFeatures(BaseFeaturesExtractor):
+    """The residual observer's goal-frame observation ``(batch, obs_dim)``, passed through unchanged or, with
+    ``input_norm``, as ``(obs - shift) * scale``; it carries the observer's settings (``observer``, a mapping of
+    ``ObserverConfig``) inside the saved model, so a loaded policy rebuilds the sensors it was trained with."""
+
+    def __init__(
+        self, observation_space: gymnasium.spaces.Box, observer: dict | None = None, input_norm: bool = False
+    ) -> None:
+        n = int(observation_space.shape[0])
+        super().__init__(observation_space, features_dim=n)
         self.observer = dict(observer or {})
+        self.input_norm = bool(input_norm)
+        if self.input_norm:  # buffers: saved with the weights, never trained
+            self.register_buffer("shift", th.zeros(n))
+            self.register_buffer("scale", th.ones(n))
+
+    def set_statistics(self, mean: th.Tensor, std: th.Tensor) -> None:
+        """Fix the standardisation to the columns' ``mean`` and ``std`` ``(obs_dim,)`` (``MIN_SPREAD`` at least)."""
+        if not self.input_norm:
+            raise ValueError("set_statistics needs an ObserverFeatures built with input_norm = True")
+        mean, std = th.as_tensor(mean, dtype=th.float32), th.as_tensor(std, dtype=th.float32)
+        if mean.shape != self.shift.shape or std.shape != self.shift.shape or not th.isfinite(mean + std).all():
+            raise ValueError(f"input statistics must be finite, shape {tuple(self.shift.shape)}, got "
+                             f"{tuple(mean.shape)}, {tuple(std.shape)}")  # fmt: skip
+        self.shift.copy_(mean)
+        self.scale.copy_(1.0 / th.clamp(std, min=MIN_SPREAD))
 
     def forward(self, observations: th.Tensor) -> th.Tensor:
-        return observations
+        return (observations - self.shift) * self.scale if self.input_norm else observations

@@ -136,6 +136,10 @@ class ImitationSection:
     #: README) sees an empty history once an episode, and that first step decides much of what it loses (README,
     #: "The first step decides"; measured no better). Needs the residual observer; 0: none.
     fresh_start: float = 0.0
+    #: Weight (>= 1) of the labels of an episode's first step, over the others' 1, in the whole loss. That step
+    #: picks the side a trap is left by (README, "The first step decides"), yet it is one label of a few hundred
+    #: in an episode; 1: every label alike.
+    start_weight: float = 1.0
 
     @property
     def shortfall_on_travel(self) -> bool:
@@ -162,7 +166,7 @@ class ImitationSection:
             object.__setattr__(self, "rollout_path_agree", float(self.rollout_path_agree))
         require_int("imitation.replan_every", self.replan_every, minimum=0)
         require_positive("imitation.action_noise", self.action_noise, allow_zero=True)
-        for name in ("shortfall_weight", "stall_weight"):
+        for name in ("shortfall_weight", "stall_weight", "start_weight"):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and not isinstance(value, bool) and value >= 1):
                 raise ValueError(f"imitation.{name} must be a number >= 1, got {value!r}")
@@ -289,7 +293,8 @@ def imitate(model: Any, venv: Any, cfg: ImitationSection, seed: int) -> list[dic
     data_y = np.zeros((cfg.max_samples, int(venv.action_space.shape[0])), np.float32)
     # The field's force beside each label, for a shortfall along the teacher's travel.
     data_f = np.zeros_like(data_y) if cfg.shortfall_on_travel else None
-    data_w = np.ones(cfg.max_samples, np.float32) if cfg.stall_weight != 1.0 else None
+    weighted = cfg.stall_weight != 1.0 or cfg.start_weight != 1.0
+    data_w = np.ones(cfg.max_samples, np.float32) if weighted else None
     filled, head = 0, 0
     keep = float(np.exp(-1.0 / cfg.noise_steps))  # the disturbance's step-to-step correlation
     # Drawn only when on, so that a run without it keeps the random stream (and the weights) of earlier versions.
@@ -301,7 +306,7 @@ def imitate(model: Any, venv: Any, cfg: ImitationSection, seed: int) -> list[dic
         for it in range(cfg.iterations):
             t0 = time.perf_counter()
             beta = cfg.beta_decay**it
-            successes = episodes = stalls = stills = labelled = 0
+            successes = episodes = stalls = stills = starts = labelled = 0
             for _ in range(cfg.steps_per_iteration):
                 labels = np.concatenate([t.labels() for t in teachers])
                 moving = np.concatenate([~env.sim.arrived.reshape(-1) for env in envs])
@@ -326,9 +331,15 @@ def imitate(model: Any, venv: Any, cfg: ImitationSection, seed: int) -> list[dic
                 if data_f is not None:
                     data_f[idx] = forces[moving]
                 if data_w is not None:
+                    data_w[idx] = 1.0
+                if cfg.stall_weight != 1.0:
                     stalled = np.concatenate([t.stalled(cfg.stall_distance, cfg.stall_clear) for t in teachers])[moving]
                     data_w[idx] = np.where(stalled, cfg.stall_weight, 1.0)
                     stalls += int(stalled.sum())
+                if cfg.start_weight != 1.0:  # sim.t counts each world's steps since its reset
+                    first = np.concatenate([np.repeat(env.sim.t == 0, env.sim.N) for env in envs])[moving]
+                    data_w[idx] *= np.where(first, cfg.start_weight, 1.0).astype(np.float32)
+                    starts += int(first.sum())
                 head, filled = (head + n) % cfg.max_samples, min(filled + n, cfg.max_samples)
                 obs, _, _, infos = venv.step(actions)
                 for info in infos:
@@ -341,6 +352,12 @@ def imitate(model: Any, venv: Any, cfg: ImitationSection, seed: int) -> list[dic
             fraction = 1.0 - (1.0 - cfg.final_lr_fraction) * it / max(cfg.iterations - 1, 1)
             for group in optim.param_groups:
                 group["lr"] = cfg.learning_rate * fraction
+            if it == 0 and getattr(policy.features_extractor, "input_norm", False):
+                mean, std = input_statistics(data_x[:filled], turns)
+                # SB3 shares one extractor between actor and critic by default; set each distinct one.
+                extractors = (policy.features_extractor, policy.pi_features_extractor, policy.vf_features_extractor)
+                for extractor in {id(e): e for e in extractors}.values():
+                    extractor.set_statistics(th.as_tensor(mean), th.as_tensor(std))
             force = None if data_f is None else data_f[:filled]
             weight = None if data_w is None else data_w[:filled]
             with torch_threads(cfg.fit_threads):
@@ -358,8 +375,10 @@ def imitate(model: Any, venv: Any, cfg: ImitationSection, seed: int) -> list[dic
                     "fit_s": time.perf_counter() - t1,
                 }
             )
-            if data_w is not None:  # the share of this iteration's labels given the stall weight
+            if cfg.stall_weight != 1.0:  # the share of this iteration's labels given the stall weight
                 rows[-1]["stalled"] = stalls / max(labelled, 1)
+            if cfg.start_weight != 1.0:  # the labels given the start weight
+                rows[-1]["starts"] = starts
             if cfg.still_speed > 0:  # the share left out, the teacher standing
                 rows[-1]["still"] = stills / max(labelled, 1)
             log.info(
@@ -378,6 +397,16 @@ def imitate(model: Any, venv: Any, cfg: ImitationSection, seed: int) -> list[dic
         rows.append({"value_round": r, "value_loss": loss, "fit_s": time.perf_counter() - t0})
         log.info("value warm-up %d/%d: loss %.4f (%.0f s)", r + 1, cfg.value_rounds, loss, rows[-1]["fit_s"])
     return rows
+
+
+def input_statistics(x: NDArray[np.float32], turns: Turns | None = None) -> tuple[NDArray[Any], NDArray[Any]]:
+    """Each column's mean and standard deviation ``(obs_dim,)`` over observations ``x`` ``(M, obs_dim)``, taken
+    over every turn of ``turns`` too, so that the standardisation commutes with the symmetry the fit uses."""
+    mean, square = x.mean(0, dtype=np.float64), np.square(x, dtype=np.float64).mean(0)
+    if turns is not None:  # turned column j is sign * x[:, index[g, j]]: the sign squares away in the second moment
+        mean = (turns.obs_sign * mean[turns.obs_index]).mean(0)
+        square = square[turns.obs_index].mean(0)
+    return mean, np.sqrt(np.maximum(square - mean**2, 0.0))
 
 
 def fresh_columns(envs: list[SwarmVecEnv]) -> NDArray[np.intp]:

@@ -72,6 +72,8 @@ def train_lstm(cfg: TrainConfig, steps: int, lstm: int) -> tuple[Any, float]:
     p = dataclasses.asdict(cfg.ppo)
     kwargs = {"net_arch": list(p.pop("net_arch")), "log_std_init": p.pop("log_std_init"), "lstm_hidden_size": lstm}
     kwargs.update(activation_kwargs(p.pop("activation")))
+    if p.pop("input_norm"):
+        raise ValueError("ppo.input_norm takes its statistics from DAgger, which the recurrent comparison does not run")
     p.pop("goal_features")
     model = RecurrentPPO(
         "MlpLstmPolicy",

@@ -85,10 +85,6 @@ class ModelSpec:
         from swarm_env.validation import require_choice, require_finite, require_int
 
         require_choice("activation", self.activation, ACTIVATIONS)
-        if not isinstance(self.input_norm, bool):
-            raise ValueError(f"input_norm must be a boolean, got {self.input_norm!r}")
-        if self.input_norm and self.observer is None:
-            raise ValueError("input_norm standardises the residual observer's inputs: it needs an observer")
 
         require_int("obs_dim", self.obs_dim)
         if self.dim not in (2, 3) or isinstance(self.dim, bool):
@@ -98,8 +94,11 @@ class ModelSpec:
         object.__setattr__(self, "net_arch", tuple(self.net_arch))
         for i, n in enumerate(self.net_arch):
             require_int(f"net_arch[{i}]", n)
-        if not isinstance(self.goal_features, bool) or not isinstance(self.use_sde, bool):
-            raise ValueError(f"goal_features, use_sde must be booleans, got {self.goal_features!r}, {self.use_sde!r}")
+        flags = (self.goal_features, self.use_sde, self.input_norm)
+        if not all(isinstance(flag, bool) for flag in flags):
+            raise ValueError(f"goal_features, use_sde, input_norm must be booleans, got {flags!r}")
+        if self.input_norm and self.observer is None:
+            raise ValueError("input_norm standardises the residual observer's inputs: it needs an observer")
         if self.observer is not None:
             from swarm_env.validation import dataclass_from_mapping
             from training.observation import ObserverConfig

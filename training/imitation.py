@@ -331,15 +331,14 @@ def imitate(model: Any, venv: Any, cfg: ImitationSection, seed: int) -> list[dic
                 if data_f is not None:
                     data_f[idx] = forces[moving]
                 if data_w is not None:
-                    data_w[idx] = 1.0
-                if cfg.stall_weight != 1.0:
-                    stalled = np.concatenate([t.stalled(cfg.stall_distance, cfg.stall_clear) for t in teachers])[moving]
-                    data_w[idx] = np.where(stalled, cfg.stall_weight, 1.0)
-                    stalls += int(stalled.sum())
-                if cfg.start_weight != 1.0:  # sim.t counts each world's steps since its reset
+                    stalled = np.zeros(n, bool)
+                    if cfg.stall_weight != 1.0:
+                        stalled = np.concatenate([t.stalled(cfg.stall_distance, cfg.stall_clear) for t in teachers])
+                        stalled = stalled[moving]
+                    # sim.t counts each world's steps since its reset
                     first = np.concatenate([np.repeat(env.sim.t == 0, env.sim.N) for env in envs])[moving]
-                    data_w[idx] *= np.where(first, cfg.start_weight, 1.0).astype(np.float32)
-                    starts += int(first.sum())
+                    data_w[idx] = np.where(stalled, cfg.stall_weight, 1.0) * np.where(first, cfg.start_weight, 1.0)
+                    stalls, starts = stalls + int(stalled.sum()), starts + int(first.sum())
                 head, filled = (head + n) % cfg.max_samples, min(filled + n, cfg.max_samples)
                 obs, _, _, infos = venv.step(actions)
                 for info in infos:

@@ -217,10 +217,9 @@ class TrainConfig:
         if self.ppo.activation != "tanh" and self.train.backend != "sb3":
             raise ValueError(f"ppo.activation = {self.ppo.activation!r} runs with train.backend 'sb3' only (RLlib's "
                              f"policies here are tanh), got {self.train.backend!r}")  # fmt: skip
-        if self.ppo.input_norm and (not self.imitation.teacher or self.train.backend != "sb3"):
+        if self.ppo.input_norm and not self.imitation.teacher:  # (imitation itself is refused off sb3, above)
             raise ValueError("ppo.input_norm takes its statistics from DAgger's first iteration: it needs "
-                             f"imitation.teacher and train.backend 'sb3', got {self.imitation.teacher!r}, "
-                             f"{self.train.backend!r}")  # fmt: skip
+                             "imitation.teacher")  # fmt: skip
         if self.train.total_steps == 0 and not self.imitation.teacher:
             raise ValueError("train.total_steps = 0 trains nothing: give a positive total_steps or imitation.teacher")
 

@@ -331,12 +331,12 @@ def imitate(model: Any, venv: Any, cfg: ImitationSection, seed: int) -> list[dic
                 if data_f is not None:
                     data_f[idx] = forces[moving]
                 if data_w is not None:
-                    stalled = np.zeros(n, bool)
+                    stalled = first = np.zeros(n, bool)
                     if cfg.stall_weight != 1.0:
                         stalled = np.concatenate([t.stalled(cfg.stall_distance, cfg.stall_clear) for t in teachers])
                         stalled = stalled[moving]
-                    # sim.t counts each world's steps since its reset
-                    first = np.concatenate([np.repeat(env.sim.t == 0, env.sim.N) for env in envs])[moving]
+                    if cfg.start_weight != 1.0:  # sim.t counts each world's steps since its reset
+                        first = np.concatenate([np.repeat(env.sim.t == 0, env.sim.N) for env in envs])[moving]
                     data_w[idx] = np.where(stalled, cfg.stall_weight, 1.0) * np.where(first, cfg.start_weight, 1.0)
                     stalls, starts = stalls + int(stalled.sum()), starts + int(first.sum())
                 head, filled = (head + n) % cfg.max_samples, min(filled + n, cfg.max_samples)

@@ -25,7 +25,7 @@ from training.row_probe import probe_parser, run_probe
 from training.shortest_path import ShortestPathFollower
 from training.suite import EPISODES, as_sim_policy
 from training.suite_report import count_rate
-from training.suite_rows import ROWS
+from training.suite_rows import row_named
 
 #: A first drift turned more than this many degrees off the goal's direction has a side (left or right).
 TURNED = 20.0
@@ -82,10 +82,7 @@ def first_side(row: Any, seeds: list[int], policy: Any) -> dict[str, Any]:
 def opening(row_name: str, policy: Any, teacher_steps: Sequence[int], episodes: int = EPISODES,
             skip: int = 0) -> dict[str, Any]:  # fmt: skip
     """The policy's success on ``row_name`` after each opening of the teacher's (module doc)."""
-    rows = {r.name: r for r in ROWS}
-    if row_name not in rows:
-        raise ValueError(f"--row {row_name!r} is not a suite row; rows are {sorted(rows)}")
-    row = rows[row_name]
+    row = row_named(row_name)
     if row.dim != 2:
         raise ValueError(f"row {row_name!r} is {row.dim}-D; the opening probe runs 2-D rows")
     seeds = row.seeds(episodes, skip)

@@ -28,7 +28,7 @@ from training.row_probe import probe_parser, run_probe
 from training.shortest_path import ShortestPathFollower
 from training.suite import EPISODES, as_sim_policy
 from training.suite_report import count_rate
-from training.suite_rows import ROWS
+from training.suite_rows import row_named
 
 #: An agent that moved less than ``STILL`` m over its last ``STILL_STEPS`` steps stands still.
 STILL = 0.1
@@ -45,10 +45,7 @@ def _run(sim: SwarmSim, policy: Any) -> tuple[np.ndarray, np.ndarray]:
 
 def rescue(row_name: str, policy: Any, episodes: int = EPISODES, skip: int = 0) -> dict[str, Any]:
     """The policy's failures on ``row_name``'s seeds and the teacher's runs from where they end (module doc)."""
-    rows = {r.name: r for r in ROWS}
-    if row_name not in rows:
-        raise ValueError(f"--row {row_name!r} is not a suite row; rows are {sorted(rows)}")
-    row = rows[row_name]
+    row = row_named(row_name)
     cfg, sampler = row.build()
     if cfg.n_agents != 1:
         raise ValueError(f"row {row_name!r} has {cfg.n_agents} agents; the rescue probes rows of one agent")

@@ -190,6 +190,14 @@ def row_names() -> list[str]:
     return [r.name for r in ROWS]
 
 
+def row_named(name: str) -> Row:
+    """The suite row called ``name``; a ValueError listing the rows otherwise (the probes' ``--row``)."""
+    for row in ROWS:
+        if row.name == name:
+            return row
+    raise ValueError(f"--row {name!r} is not a suite row; rows are {sorted(row_names())}")
+
+
 def select_rows(patterns: Sequence[str] | None) -> list[Row]:
     """The rows matching any of the shell ``patterns`` (all rows for None); an unmatched pattern raises."""
     if not patterns:

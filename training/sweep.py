@@ -26,18 +26,16 @@ from swarm_env.fileio import check_output_folder
 from swarm_env.sim import LayoutSampler
 from training.suite import EPISODES, make_policy, parse_policies, rollout, run_order, summarize
 from training.suite_report import command_meta, success_cell, write_report
-from training.suite_rows import ROWS, Row
+from training.suite_rows import Row, row_named
 
 
 def _row(name: str) -> tuple[Row, Any]:
     """The suite row ``name`` and its layout generator (a dataclass sampler); ValueError otherwise."""
-    rows = {r.name: r for r in ROWS}
-    if name not in rows:
-        raise ValueError(f"--row {name!r} is not a suite row; rows are {sorted(rows)}")
-    _, sampler = rows[name].build()
+    row = row_named(name)
+    _, sampler = row.build()
     if sampler is None or not dataclasses.is_dataclass(sampler):
         raise ValueError(f"row {name!r} has no layout generator with ranges (a fixed scenario)")
-    return rows[name], sampler
+    return row, sampler
 
 
 def range_params(sampler: Any) -> list[str]:

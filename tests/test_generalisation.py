@@ -226,6 +226,24 @@ def test_mixture_config_is_validated():
         train_config.config_from_mapping({"env": {"observer": {"n_rays": -3}}})
 
 
+def test_a_3d_mixture_reads_the_envs_own_observation_and_dimensions_do_not_mix():
+    from swarm_env.spaces import ObservationLayout
+
+    cfg = cli.load_config(cli.Path(cli.__file__).parent / "configs" / "mix3d_dagger.toml")
+    assert cfg.env.observer is None and [c["family"] for c in cfg.env.mixture] == ["cup3d", "swarm3d"]
+    venv = MixtureVecEnv([Component("cup3d", n_worlds=2, splits=1), Component("swarm3d", n_worlds=1, splits=1)], None)
+    assert venv.dim == 3 and venv.num_envs == 2 + 8
+    venv.seed(1)
+    obs = venv.reset()
+    assert obs.shape == (10, ObservationLayout(3, 4, 4).size) and np.all(np.isfinite(obs))
+    mixed = {"env": {"family": "", "mixture": [{"family": "cup3d"}, {"family": "trap_U"}]}}
+    with pytest.raises(ValueError, match="mixes 2-D and 3-D families"):
+        train_config.config_from_mapping(mixed)
+    seen = {"env": {"family": "", "mixture": [{"family": "swarm3d"}], "observer": {"n_rays": 8}}}
+    with pytest.raises(ValueError, match="env.observer is 2-D only"):
+        train_config.config_from_mapping(seen)
+
+
 def test_gain_ranges_widen_the_draws_and_the_defaults_draw_as_before():
     from training.mixture import GainRanges, field_gains
 

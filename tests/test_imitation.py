@@ -250,6 +250,28 @@ def test_cup3d_layouts_trap_the_field_and_keep_their_ends_clear():
                              starts=((1.0, 1.0),), goals=((9.0, 9.0),))  # fmt: skip
 
 
+def test_swarm3d_puts_a_lattice_before_the_cup_that_holds_part_of_it_and_one_agent_draws_as_before():
+    from swarm_env.geometry import signed_distance
+
+    cfg, sampler = families.make_family("swarm3d")
+    rng = np.random.default_rng(3)
+    for c in [sampler(rng) for _ in range(20)]:
+        starts, goals = np.asarray(c.starts), np.asarray(c.goals)
+        assert starts.shape == goals.shape == (8, 3) and len(c.obstacles) == 5 and c.agent_repulsion == 0.5
+        ends = np.concatenate([starts, goals])
+        assert np.all(signed_distance(ends, c.obstacle_arrays()) > c.agent_radius)
+        gaps = np.linalg.norm(starts[:, None] - starts[None], axis=-1) + np.eye(8) * 9.0
+        assert gaps.min() >= 0.7  # the lattice's 1 m spacing, jittered by up to 0.15 m a side
+        # one lattice shifted as a whole: each agent's goal lies along the same offset from its start
+        np.testing.assert_allclose((goals - starts).mean(0), (goals - starts)[0], atol=0.45)
+    res = rollout(cfg, list(range(12)), None, sampler)
+    assert res["success"].mean() <= 0.5 and 0.0 < res["arrived"].mean() < 1.0, res  # the cup holds some agents
+    # The single cup's random stream is the one its shipped models were trained on (n_agents = 1 draws no lattice).
+    single = families.make_family("cup3d")[1](np.random.default_rng(3))
+    np.testing.assert_allclose(single.starts, [[10.032547472504566, 6.218459258407456, 7.609358665556718]])
+    np.testing.assert_allclose(single.goals, [[4.20767853617144, 6.4754053246608025, 7.56303573098748]])
+
+
 @pytest.mark.slow
 def test_recurrent_comparison_runs_both_memories_on_the_suite(tmp_path):
     from training import recurrent

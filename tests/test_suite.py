@@ -154,6 +154,36 @@ def test_a_trained_2d_policy_runs_in_2d_and_is_refused_in_3d():
     assert "refused" in three["results"]["cup"] and three["verdicts"]["cup"]["verdict"] == "FAIL"
 
 
+def test_one_model_per_dimension_runs_each_row_with_the_model_of_its_dimension():
+    three = MODEL.parent / "cup3d_sym_sw9"
+    rows = suite.select_rows(["free", "trap3d_u"])
+    pair = suite.run_suite({"pair": f"{MODEL},{three}"}, rows, 4, baselines=("zero",))["rows"]
+    alone = suite.run_suite({"cup": str(MODEL), "3d": str(three)}, rows, 4, baselines=("zero",))["rows"]
+    for both, one, label in zip(pair, alone, ("cup", "3d"), strict=True):
+        assert both["results"]["pair"] == one["results"][label], both["row"]
+    with pytest.raises(ValueError, match="one trained model per world dimension, got dimensions \\[2, 2\\]"):
+        suite.make_policy(f"{MODEL},{MODEL}")
+    lone = suite.ByDimension([suite.make_policy(str(MODEL))], "2-D only")
+    assert "refused" in suite.run_suite({"lone": lone}, rows[1:], 2, baselines=("zero",))["rows"][0]["results"]["lone"]
+
+
+def test_a_point_model_3d_policy_flies_the_quadrotor_on_the_point_layout():
+    from swarm_env import SwarmEnv
+    from swarm_env.spaces import ObservationLayout
+
+    policy = load_policy(str(Path(__file__).resolve().parents[1] / "training" / "models" / "cup3d_sym_sw9"))
+    env = SwarmEnv(get_scenario("quadrotor_moving_target"))
+    obs, _ = env.reset(seed=0)
+    policy.reset(env, 0)
+    row = obs[env.agents[0]]
+    point = ObservationLayout(3, 4, 4).size
+    assert row.shape == (point + 6,) and policy.obs_dim == point  # attitude and body rates appended
+    mean, _ = policy.model.predict(row[None, :point], deterministic=True)
+    np.testing.assert_allclose(policy.act(obs)[env.agents[0]], np.clip(mean[0], -policy.u_max, policy.u_max))
+    with pytest.raises(ValueError, match="k_neighbors, k_obstacles and dim must match"):
+        policy.reset(SwarmEnv(get_scenario("quadrotor_moving_target").replace(k_obstacles=2)), 0)
+
+
 # -- verdicts ------------------------------------------------------------------------------------------
 def _r(success: float, arrived: float | None = None, contacts: float = 0.0, ratio: float | None = 1.0) -> dict:
     return {

@@ -16,7 +16,7 @@ from swarm_env.fileio import atomic_write_text
 from swarm_env.toml_io import parse_toml_value, read_toml
 from swarm_env.validation import dataclass_from_mapping, require_choice, require_int, require_positive
 from training.archive import ACTIVATIONS
-from training.families import family_names
+from training.families import family_dim, family_names
 from training.imitation import ImitationSection
 from training.vec_env import PROGRESS_MODES, TRAIN_SEED_LOW
 
@@ -48,7 +48,7 @@ class EnvSection:
     mixture: tuple[Mapping[str, Any], ...] = ()
     mix_seed: int = 0
     #: The residual observer's settings (``training.observation.ObserverConfig``); {} keeps the env's
-    #: observation. A mixture always uses the observer.
+    #: observation. A mixture of 2-D families always uses the observer, one of 3-D families never (it is 2-D only).
     observer: Mapping[str, Any] | None = None
     #: The mixture's randomised ranges (``training.mixture.GainRanges``: ``u_max``, ``att_cap``); {} keeps
     #: the defaults.
@@ -79,13 +79,18 @@ class EnvSection:
         gains = {k: tuple(v) if isinstance(v, list) else v for k, v in self.gains.items()}
         dataclass_from_mapping(GainRanges, gains, "env.gains")
         object.__setattr__(self, "gains", gains)
+        dims = sorted({family_dim(c.family) for c in comps})
+        if len(dims) > 1:
+            raise ValueError(f"env.mixture mixes 2-D and 3-D families: {[c.family for c in comps]}; one dimension only")
         if self.observer is not None:
+            if dims == [3]:
+                raise ValueError("env.observer is 2-D only; a mixture of 3-D families reads the env's own observation")
             obs = dict(self.observer)
             if "lags" in obs:
                 obs["lags"] = tuple(obs["lags"])
             dataclass_from_mapping(ObserverConfig, obs, "env.observer")
             object.__setattr__(self, "observer", obs)
-        elif self.mixture:
+        elif dims == [2]:  # a 2-D mixture always uses the observer; a 3-D one the env's own observation
             object.__setattr__(self, "observer", {})
         if self.family:
             require_choice("env.family", self.family, family_names())

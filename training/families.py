@@ -13,6 +13,8 @@ dynamics, field, reward) comes from the family's base scenario, which a training
 | ``clutter`` | 1 | 6 | circles and boxes scattered round the start-goal line, none near either end | mostly none |
 | ``swarm_own`` | 8 | 3 walls | a lattice of agents before a U trap, a goal each on a lattice past it | stalls inside |
 | ``swarm_shared`` | 8 | 3 walls | the same agents sharing one target area past the trap | stalls inside |
+| ``cup3d`` | 1 | 5 boxes | a 3-D cup between start and goal, its axis along x, y or z | stalls at the bottom |
+| ``swarm3d`` | 8 | 5 boxes | a lattice across the axis before a 3-D cup, a goal each past it | stalls inside |
 
 ``make_family(name, **overrides)`` returns ``(config, sampler)``: the sampler's own draw from seed 0 (a
 valid scenario with the family's counts) and the sampler. Both build on the base scenario with
@@ -420,7 +422,8 @@ class Cup3DFamily:
     its inner size across/along the axis, the start ``approach`` m before the mouth (negative: inside the
     cup), the goal ``behind`` m past the bottom, both shifted across the axis by up to ``lateral`` of half
     the inner width; with probability ``p_clear`` the cup is moved clear of the line (the field alone
-    arrives)."""
+    arrives). With ``n_agents`` > 1 the agents stand on a jittered square lattice (``spacing``, m) across the
+    axis round that start, each with its own goal on the same lattice round the goal."""
 
     base: ScenarioConfig
     width: tuple[float, float] = (1.0, 4.0)
@@ -430,10 +433,14 @@ class Cup3DFamily:
     behind: tuple[float, float] = (0.5, 4.0)
     lateral: float = 0.8
     p_clear: float = 0.25
+    n_agents: int = 1
+    spacing: float = 1.0
 
     def __post_init__(self) -> None:
+        require_int("n_agents", self.n_agents)
+        require_positive("spacing", self.spacing)
         if self.base.dim != 3:
-            raise ValueError(f"cup3d needs a 3-D base scenario, got dim = {self.base.dim}")
+            raise ValueError(f"{self.base.name} needs a 3-D base scenario, got dim = {self.base.dim}")
         for name in ("width", "depth", "wall", "behind"):
             _check_range(name, getattr(self, name))
         if not self.approach[1] >= self.approach[0]:
@@ -460,6 +467,9 @@ class Cup3DFamily:
                     boxes.append((centre, half))
             lat = rng.uniform(-self.lateral, self.lateral, (2, 2)) * 0.5 * w
             start, goal = np.array([-ahead, *lat[0]]), np.array([h + t + back, *lat[1]])
+            starts, goals = start[None], goal[None]
+            if self.n_agents > 1:  # drawn only for swarms, so that one agent keeps the single cup's stream
+                starts, goals = start + self._lattice(rng), goal + self._lattice(rng)
             if rng.uniform() < self.p_clear:
                 shift_across = np.zeros(3)
                 shift_across[int(rng.integers(1, 3))] = float(rng.choice([-1.0, 1.0])) * (w + 2 * t + 1.0)
@@ -468,7 +478,7 @@ class Cup3DFamily:
             perm = np.zeros((3, 3))
             perm[axis, 0], perm[across[0], 1], perm[across[1], 2] = sign, 1.0, 1.0
             corners = [perm @ (c + hh * sgn) for c, hh in boxes for sgn in ((1, 1, 1), (-1, -1, -1))]
-            extent = np.stack([perm @ start, perm @ goal, *corners])
+            extent = np.stack([*(starts @ perm.T), *(goals @ perm.T), *corners])
             slack_low, slack_high = low - extent.min(axis=0), high - extent.max(axis=0)
             if np.any(slack_high < slack_low):
                 continue
@@ -477,16 +487,27 @@ class Cup3DFamily:
                 ObstacleSpec("box", center=tuple(perm @ c + shift), half_extents=tuple(np.abs(perm) @ hh))
                 for c, hh in boxes
             )
-            cfg = self.base.replace(
-                name="cup3d",
-                starts=(tuple(perm @ start + shift),),
-                goals=(tuple(perm @ goal + shift),),
-                obstacles=specs,
-            )
+            try:
+                cfg = self.base.replace(
+                    name=self.base.name,
+                    starts=tuple(map(tuple, starts @ perm.T + shift)),
+                    goals=tuple(map(tuple, goals @ perm.T + shift)),
+                    obstacles=specs,
+                )
+            except ValueError:  # a lattice point in a wall (the config refuses it): draw again
+                continue
             ends = np.asarray([*cfg.starts, *cfg.goals], float)
             if np.all(signed_distance(ends, cfg.obstacle_arrays()) > cfg.agent_radius + 0.15):
                 return cfg
-        raise ValueError("cup3d layout does not fit the domain in 100 draws: reduce its ranges")
+        raise ValueError(f"{self.base.name} layout does not fit the domain in 100 draws: reduce its ranges")
+
+    def _lattice(self, rng: np.random.Generator) -> np.ndarray:
+        """Offsets ``(n_agents, 3)`` of a jittered square lattice across the axis (local coordinates 1 and 2)."""
+        n = self.n_agents
+        cols = math.ceil(math.sqrt(n))
+        i = np.arange(n)
+        grid = np.stack([np.zeros(n), i // cols - 0.5 * (cols - 1), i % cols - 0.5 * (cols - 1)], axis=-1)
+        return (grid + rng.uniform(-0.15, 0.15, (n, 3))) * self.spacing
 
 
 #: The 3-D cup family's dynamics: ``TRAP_BASE`` in a 14 m cube (start-goal distances up to 13 m, as far as
@@ -533,6 +554,13 @@ FAMILIES: dict[str, FamilySpec] = {
         for shape in TRAP_SHAPES
     },
     "cup3d": FamilySpec(Cup3DFamily, {**CUP3D_BASE, "name": "cup3d"}, "a 3-D cup of five boxes, axis along x, y or z"),
+    "swarm3d": FamilySpec(
+        Cup3DFamily,
+        {**CUP3D_BASE, "name": "swarm3d", "agent_radius": 0.15, "agent_repulsion": 0.5, "goal_tolerance": 0.2},
+        "eight agents, a goal each, before a 3-D cup",
+        # Before the mouth and clear of the bottom: a lattice 2 m across would stand in the walls of a narrow cup.
+        {"n_agents": 8, "approach": (1.0, 6.0), "behind": (1.0, 4.0)},
+    ),
     "clutter": FamilySpec(ClutterFamily, {**WIDE_BASE, "name": "clutter"}, "open clutter of six small obstacles"),
     "swarm_own": FamilySpec(
         SwarmTrapFamily,
@@ -551,6 +579,11 @@ FAMILIES: dict[str, FamilySpec] = {
 def family_names() -> list[str]:
     """Registered family names, sorted."""
     return sorted(FAMILIES)
+
+
+def family_dim(name: str) -> int:
+    """The dimension of the registered family ``name``'s worlds (2 or 3)."""
+    return int(FAMILIES[name].base.get("dim", 2))
 
 
 def make_family(

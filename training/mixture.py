@@ -3,8 +3,9 @@
 Each component is a family (``training.families``) on a field with ``n_worlds`` worlds; it is split into
 ``splits`` simulators, each with its own field gains and ``u_max`` drawn from the stated ranges by a
 generator seeded with ``mix_seed`` (a simulator's gains are fixed, its layouts redrawn at every reset).
-All simulators share one observation (``training.observation``) and one action box (the largest ``u_max``),
-so one policy trains on all of them: ``MixtureVecEnv`` concatenates their slots.
+All simulators share one observation (the residual observer, ``training.observation``, in 2-D; the env's own,
+``observer = None``, in 3-D, where the observer does not go) and one action box (the largest ``u_max``), so one
+policy trains on all of them: ``MixtureVecEnv`` concatenates their slots.
 
 | field | randomised gains (uniform) |
 | --- | --- |
@@ -123,7 +124,7 @@ class MixtureVecEnv(SharedSlotsVecEnv):
     def __init__(
         self,
         components: Sequence[Component],
-        observer: ObserverConfig,
+        observer: ObserverConfig | None,
         mix_seed: int = 0,
         grid_cell: float = 0.25,
         gains: GainRanges | None = None,
@@ -150,6 +151,7 @@ class MixtureVecEnv(SharedSlotsVecEnv):
                 self.labels.append(f"{comp.family}/{comp.field}")
         self.offsets = np.cumsum([0] + [e.num_envs for e in self.envs])
         first = self.envs[0]
+        self.dim = first.dim
         super().__init__(int(self.offsets[-1]), first.observation_space, first.action_space)
         self.render_mode = None
         self._actions: NDArray[np.float64] | None = None

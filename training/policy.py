@@ -10,6 +10,10 @@ Actions are the policy's *deterministic* output (the mean of its Gaussian) clipp
 box ``[-u_max, u_max]``: the Gaussian is unbounded, and SB3 clips the same way when it steps an env in
 training, so clipping here is what the policy was trained with.
 
+A model trained on the point model's observation also flies the quadrotor (``dynamics = "quadrotor"``), whose
+rows are the point layout followed by attitude and body rates: it reads the point layout and its residual keeps
+its meaning (a velocity added to the field's, which the drone's PD controller tracks).
+
 A model trained with the residual observer (``training.observation``; its settings travel inside the
 model) computes its own goal-frame sensors from the env's simulator (range scan, own history, neighbours)
 and its actions are turned from the goal frame to the world's: :class:`SimActor` does this for B worlds of
@@ -26,6 +30,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from swarm_env.spaces import ObservationLayout
 from training.observation import ObserverConfig, ResidualObserver
 
 Obs = dict[str, NDArray[np.float32]]
@@ -92,6 +97,9 @@ class TrainedPolicy:
         self.model = model
         self.name = name
         self.obs_dim = int(model.observation_space.shape[0])
+        #: The width of the env's rows (``reset``): wider than ``obs_dim`` where a point-model policy flies the
+        #: quadrotor, whose rows append attitude and body rates to the point layout.
+        self.env_obs_dim = self.obs_dim
         self.dim = int(model.action_space.shape[0])
         self.u_max = float(np.max(model.action_space.high))
         observer = observer_of(model)
@@ -111,16 +119,21 @@ class TrainedPolicy:
             return
         agent = env.possible_agents[0]
         obs_dim = int(env.observation_space(agent).shape[0])
-        if obs_dim != self.obs_dim or cfg.dim != self.dim:
+        point = ObservationLayout(cfg.dim, cfg.k_neighbors, cfg.k_obstacles).size
+        # A point-model policy flies the quadrotor by the same velocity-level residual: it reads the point
+        # layout, which the quadrotor's observation holds as its prefix, and leaves attitude and body rates unseen.
+        quad_prefix = cfg.dynamics == "quadrotor" and obs_dim != self.obs_dim and point == self.obs_dim
+        if (obs_dim != self.obs_dim and not quad_prefix) or cfg.dim != self.dim:
             raise ValueError(
                 f"policy {self.name!r} was trained on observations of size {self.obs_dim} in {self.dim}-D; "
                 f"scenario {cfg.name!r} gives {obs_dim} in {cfg.dim}-D (k_neighbors, k_obstacles and dim must match)"
             )
+        self.env_obs_dim = obs_dim
         self.u_max = float(cfg.u_max)
 
     def act_batch(self, obs: NDArray[np.float32]) -> NDArray[np.float32]:
         """Residuals ``(M, dim)`` for observations ``(M, obs_dim)``, clipped to ``+-u_max``."""
-        obs = np.asarray(obs, np.float32).reshape(-1, self.obs_dim)
+        obs = np.asarray(obs, np.float32).reshape(-1, self.env_obs_dim)[:, : self.obs_dim]
         if obs.shape[0] == 0:
             return np.zeros((0, self.dim), np.float32)
         action, _ = self.model.predict(obs, deterministic=True)

@@ -82,10 +82,37 @@ BARS: dict[str, float] = {
 
 # -- policies ------------------------------------------------------------------------------------------
 def make_policy(spec: str) -> Any:
-    """A policy from its spec: a baseline of ``BASELINES`` or the path of a trained model."""
+    """A policy from its spec: a baseline of ``BASELINES``, the path of a trained model, or ``PATH,PATH``: one
+    trained model per world dimension (``ByDimension``)."""
     if spec in FOLLOWERS:
         return FOLLOWERS[spec]()
+    if "," in spec:
+        return ByDimension([load_policy(part) for part in spec.split(",")], spec)
     return load_policy(spec)
+
+
+class ByDimension:
+    """Trained models of different world dimensions as one policy (a ``SimPolicy``): each world runs the one of
+    its dimension, e.g. a 2-D and a 3-D residual shipped together; a world of another dimension is refused."""
+
+    def __init__(self, parts: Sequence[Any], name: str) -> None:
+        dims = [int(getattr(p, "dim", 0)) for p in parts]
+        if 0 in dims or len(set(dims)) < len(dims):
+            raise ValueError(f"{name!r}: give one trained model per world dimension, got dimensions {dims}")
+        self.name = name
+        self.parts = {d: as_sim_policy(p) for d, p in zip(dims, parts, strict=True)}
+        self.active: SimPolicy | None = None
+
+    def reset_sim(self, sim: SwarmSim) -> None:
+        if sim.dim not in self.parts:
+            raise ValueError(f"{self.name!r} has models for {sorted(self.parts)}-D worlds, got a {sim.dim}-D one")
+        self.active = self.parts[sim.dim]
+        self.active.reset_sim(sim)
+
+    def act_sim(self, sim: SwarmSim) -> Array:
+        if self.active is None:
+            raise ValueError("ByDimension.act_sim called before reset_sim")
+        return self.active.act_sim(sim)
 
 
 class _WorldsAsEnv:
@@ -316,7 +343,8 @@ def build_parser() -> argparse.ArgumentParser:
         action="append",
         default=[],
         metavar="[LABEL=]PATH",
-        help="a learned policy to judge (repeatable): a model path, optionally labelled",
+        help="a learned policy to judge (repeatable): a model path, or PATH,PATH (one model per world dimension), "
+        "optionally labelled",
     )
     p.add_argument("--out", help="output folder (suite.md, suite.json, suite.csv)")
     p.add_argument("--episodes", type=int, default=None, help=f"episodes per row (default {EPISODES})")
@@ -349,7 +377,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def parse_policies(specs: Sequence[str]) -> dict[str, str]:
-    """``[LABEL=]PATH`` specs as label -> path (the label defaults to the file name); a repeated label raises."""
+    """``[LABEL=]PATH`` specs as label -> path (the label defaults to the file name; ``PATH,PATH``: one model per
+    world dimension, ``make_policy``); a repeated label raises."""
     out: dict[str, str] = {}
     for s in specs:
         head, eq, rest = s.partition("=")

@@ -17,7 +17,7 @@ from training import families
 from training import policy as trained
 from training import train as cli
 from training.evaluation import rollout
-from training.mixture import Component, MixtureVecEnv
+from training.mixture import Component, GainRanges, MixtureVecEnv
 from training.observation import ObserverConfig, ResidualObserver, goal_frame, range_scan
 
 
@@ -231,7 +231,8 @@ def test_a_3d_mixture_reads_the_envs_own_observation_and_dimensions_do_not_mix()
 
     cfg = cli.load_config(cli.Path(cli.__file__).parent / "configs" / "mix3d_dagger.toml")
     assert cfg.env.observer is None and [c["family"] for c in cfg.env.mixture] == ["cup3d", "swarm3d"]
-    venv = MixtureVecEnv([Component("cup3d", n_worlds=2, splits=1), Component("swarm3d", n_worlds=1, splits=1)], None)
+    comps = [Component("cup3d", n_worlds=2, splits=1), Component("swarm3d", n_worlds=1, splits=1)]
+    venv = MixtureVecEnv(comps, None, gains=GainRanges(u_max=(1.5, 1.5)))
     assert venv.dim == 3 and venv.num_envs == 2 + 8
     venv.seed(1)
     obs = venv.reset()
@@ -239,13 +240,15 @@ def test_a_3d_mixture_reads_the_envs_own_observation_and_dimensions_do_not_mix()
     mixed = {"env": {"family": "", "mixture": [{"family": "cup3d"}, {"family": "trap_U"}]}}
     with pytest.raises(ValueError, match="mixes 2-D and 3-D families"):
         train_config.config_from_mapping(mixed)
+    with pytest.raises(ValueError, match="needs one u_max"):
+        MixtureVecEnv([Component("cup3d", n_worlds=2, splits=2)], None, gains=GainRanges(u_max=(1.0, 1.5)))
     seen = {"env": {"family": "", "mixture": [{"family": "swarm3d"}], "observer": {"n_rays": 8}}}
     with pytest.raises(ValueError, match="env.observer is 2-D only"):
         train_config.config_from_mapping(seen)
 
 
 def test_gain_ranges_widen_the_draws_and_the_defaults_draw_as_before():
-    from training.mixture import GainRanges, field_gains
+    from training.mixture import field_gains
 
     # The defaults draw u_max and then the field's three gains, as configs written before the ranges did.
     rng, legacy = np.random.default_rng(3), np.random.default_rng(3)

@@ -149,6 +149,12 @@ class MixtureVecEnv(SharedSlotsVecEnv):
                     )
                 )
                 self.labels.append(f"{comp.family}/{comp.field}")
+        bounds = sorted({float(e.config.u_max) for e in self.envs})
+        if observer is None and len(bounds) > 1:
+            raise ValueError(
+                f"a mixture on the env's own observation needs one u_max (gains.u_max = [u, u]): the observation "
+                f"does not show it, got {bounds}"
+            )
         self.offsets = np.cumsum([0] + [e.num_envs for e in self.envs])
         first = self.envs[0]
         self.dim = first.dim

@@ -489,7 +489,6 @@ class Cup3DFamily:
             )
             try:
                 cfg = self.base.replace(
-                    name=self.base.name,
                     starts=tuple(map(tuple, starts @ perm.T + shift)),
                     goals=tuple(map(tuple, goals @ perm.T + shift)),
                     obstacles=specs,

@@ -119,11 +119,10 @@ class TrainedPolicy:
             return
         agent = env.possible_agents[0]
         obs_dim = int(env.observation_space(agent).shape[0])
-        point = ObservationLayout(cfg.dim, cfg.k_neighbors, cfg.k_obstacles).size
         # A point-model policy flies the quadrotor by the same velocity-level residual: it reads the point
         # layout, which the quadrotor's observation holds as its prefix, and leaves attitude and body rates unseen.
-        quad_prefix = cfg.dynamics == "quadrotor" and obs_dim != self.obs_dim and point == self.obs_dim
-        if (obs_dim != self.obs_dim and not quad_prefix) or cfg.dim != self.dim:
+        point = ObservationLayout(cfg.dim, cfg.k_neighbors, cfg.k_obstacles).size
+        if self.obs_dim not in (obs_dim, point) or cfg.dim != self.dim:
             raise ValueError(
                 f"policy {self.name!r} was trained on observations of size {self.obs_dim} in {self.dim}-D; "
                 f"scenario {cfg.name!r} gives {obs_dim} in {cfg.dim}-D (k_neighbors, k_obstacles and dim must match)"

@@ -105,7 +105,8 @@ class ByDimension:
 
     def reset_sim(self, sim: SwarmSim) -> None:
         if sim.dim not in self.parts:
-            raise ValueError(f"{self.name!r} has models for {sorted(self.parts)}-D worlds, got a {sim.dim}-D one")
+            have = sorted(self.parts)
+            raise ValueError(f"{self.name!r} has no model for {sim.dim}-D worlds, only for dimensions {have}")
         self.active = self.parts[sim.dim]
         self.active.reset_sim(sim)
 

@@ -272,6 +272,33 @@ def test_swarm3d_puts_a_lattice_before_the_cup_that_holds_part_of_it_and_one_age
     np.testing.assert_allclose(single.goals, [[4.20767853617144, 6.4754053246608025, 7.56303573098748]])
 
 
+def test_clutter3d_crosses_open_clutter_in_any_direction_where_the_field_mostly_arrives():
+    """``clutter3d``: six drones on a lattice across a random direction, each goal on a lattice along it, two spheres
+    and two boxes round the way and clear of every end; the field alone brings most episodes in (so the mixture
+    shows the student where to leave the field to itself), and bad parameters are refused by name."""
+    from swarm_env.geometry import signed_distance
+
+    cfg, sampler = families.make_family("clutter3d")
+    rng = np.random.default_rng(5)
+    directions = []
+    for c in [sampler(rng) for _ in range(20)]:
+        starts, goals = np.asarray(c.starts), np.asarray(c.goals)
+        assert starts.shape == goals.shape == (6, 3) and c.agent_repulsion == 0.5
+        assert [o.kind for o in c.obstacles] == ["sphere", "box", "sphere", "box"]
+        ends = np.concatenate([starts, goals])
+        assert np.all(signed_distance(ends, c.obstacle_arrays()) > c.agent_radius + 0.15)
+        travel = (goals - starts).mean(0)
+        assert 5.5 <= np.linalg.norm(travel) <= 11.5
+        directions.append(travel / np.linalg.norm(travel))
+    assert np.ptp(np.asarray(directions), axis=0).min() > 1.0  # directions spread over the sphere, not one axis
+    res = rollout(cfg, list(range(40)), None, sampler)
+    assert res["success"].mean() >= 0.7 and res["arrived"].mean() >= 0.9, res
+    with pytest.raises(ValueError, match="needs a 3-D base scenario"):
+        families.Clutter3DFamily(families.make_family("clutter")[0])
+    with pytest.raises(ValueError, match="size must be"):
+        families.make_family("clutter3d", {"size": (1.0, 0.5)})
+
+
 @pytest.mark.slow
 def test_recurrent_comparison_runs_both_memories_on_the_suite(tmp_path):
     from training import recurrent
@@ -609,7 +636,7 @@ def test_shipped_imitation_models_free_held_out_traps_and_keep_easy_cases():
     torch.set_num_threads(1)
     # The third version (mix_dagger), kept for comparison, is held to its losses by the tests below.
     students = ("mix_dagger_path_cancel",)
-    policies = {name: str(MODELS / name) for name in (*students, "cup3d_dagger", "cup3d_sym_sw9")}
+    policies = {name: str(MODELS / name) for name in (*students, "cup3d_dagger", "cup3d_sym_sw9", "mix3d_path")}
     rows = suite.select_rows(["trap_v", "trap_l", "inside_u", "clutter", "scenario:apf_vs_nf_c",
                               "scenario:single_robot", "scenario:hpf_escape", "trap3d_u",
                               "scenario:sphere3d_single"])  # fmt: skip
@@ -627,12 +654,29 @@ def test_shipped_imitation_models_free_held_out_traps_and_keep_easy_cases():
     escape = res["scenario:hpf_escape"]
     assert escape["zero"]["success"] == 0.0 and escape["mix_dagger_path_cancel"]["success"] >= 0.9, escape
     assert res["trap3d_u"]["zero"]["success"] == 0.0 and res["trap3d_u"]["cup3d_dagger"]["success"] >= 0.45
-    assert res["trap3d_u"]["cup3d_sym_sw9"]["success"] >= 0.8
-    for model in ("cup3d_dagger", "cup3d_sym_sw9"):
+    assert res["trap3d_u"]["cup3d_sym_sw9"]["success"] >= 0.8 and res["trap3d_u"]["mix3d_path"]["success"] >= 0.8
+    for model in ("cup3d_dagger", "cup3d_sym_sw9", "mix3d_path"):
         assert res["scenario:sphere3d_single"][model]["success"] == 1.0, model
     for model in students:
         assert "refused" in res["trap3d_u"][model], model
     assert "refused" in res["trap_v"]["cup3d_dagger"]
+
+
+def test_the_shipped_3d_path_student_brings_the_quadrotor_swarm_in_where_the_residual_student_stalls():
+    """``swarm16_3d`` (16 quadrotors round two spheres and a column, u_max 1, never trained on): the field alone
+    brings every drone in; the world-frame path student (``mix3d_path``) too, on paths no longer than the field's
+    by 5 %, while the single-cup residual student (``cup3d_sym_sw9``) leaves drones short in every episode."""
+    import torch
+
+    from training import suite
+
+    torch.set_num_threads(1)
+    policies = {name: str(MODELS / name) for name in ("cup3d_sym_sw9", "mix3d_path")}
+    (row,) = suite.run_suite(policies, suite.select_rows(["scenario:swarm16_3d"]), 8, baselines=("zero",))["rows"]
+    res = row["results"]
+    assert res["zero"]["success"] == res["mix3d_path"]["success"] == 1.0, res
+    assert res["mix3d_path"]["path_ratio"] <= 1.05 and res["mix3d_path"]["contacts"] <= res["zero"]["contacts"]
+    assert res["cup3d_sym_sw9"]["success"] == 0.0 and res["cup3d_sym_sw9"]["arrived"] < 0.95, res
 
 
 class _LastPush:

@@ -1,5 +1,6 @@
-"""The path action (``observer.action = "path"``): a student that outputs a direction of travel acts by the
-shortest-path teacher's own rule, so it never holds itself in place against a field the box can beat."""
+"""The path action (``observer.action = "path"`` in the goal frame; ``env.action = "path"`` on the env's own
+observation, in the world frame): a student that outputs a direction of travel acts by the shortest-path teacher's
+own rule, so it never holds itself in place against a field the box can beat."""
 
 from __future__ import annotations
 
@@ -11,7 +12,7 @@ import pytest
 from training import families
 from training.imitation import Teacher
 from training.observation import ObserverConfig, goal_frame
-from training.path_residual import AGREE, HELD, path_residual
+from training.path_residual import AGREE, HELD, direction_residual, path_residual
 from training.shortest_path import ShortestPathFollower
 from training.vec_env import SwarmVecEnv
 
@@ -176,7 +177,7 @@ def test_a_saved_path_model_acts_by_another_agree_cosine_on_request():
     assert always.actor.config.path_agree == 1.0 and always.actor.config.action == "path"
     both = load(f"{model}#path_agree=1#blank=history")
     assert both.actor.config.path_agree == 1.0 and both.actor.blank == ("history",)
-    for spec, message in ((f"{model}#path_agree=2", r"observer.path_agree must be a cosine in \[-1, 1\], got 2.0"),
+    for spec, message in ((f"{model}#path_agree=2", r"#path_agree= must be a cosine in \[-1, 1\], got 2.0"),
                           (f"{model}#path_agree=x", "#path_agree= must be a number, got 'x'"),
                           (f"{model}#agree=1", "unknown model option"),
                           (f"{model}#path_agree=1#path_agree=0", "given twice"),
@@ -227,7 +228,7 @@ def test_rollouts_by_the_teachers_rule_train_its_weights_for_a_model_that_acts_b
         message = f"imitation.rollout_path_agree must be a cosine in \\[-1, 1\\], got {bad!r}"
         with pytest.raises(ValueError, match=message):
             ImitationSection(teacher="shortest", rollout_path_agree=bad)
-    with pytest.raises(ValueError, match="rollout_path_agree sets the path rule: it needs the observer's action"):
+    with pytest.raises(ValueError, match="rollout_path_agree sets the path rule: it needs path actions"):
         _imitated_weights(ObserverConfig(n_rays=8, ray_range=6.0), loss="mse", rollout_path_agree=AGREE)
 
 
@@ -323,3 +324,208 @@ def test_a_saved_path_model_acts_by_the_corner_push_on_request_with_the_same_wei
                           (f"{residual_model}#path_push=corner", "needs a path-action model")):  # fmt: skip
         with pytest.raises(ValueError, match=message):
             load(spec)
+
+
+# -- the path action on the env's own observation (``env.action = "path"``: the 3-D residual) --------------------
+def _world_env(family: str = "swarm3d", n_worlds: int = 3, **overrides) -> SwarmVecEnv:
+    cfg, sampler = families.make_family(family, **overrides)
+    env = SwarmVecEnv(cfg, n_worlds, sampler=sampler, progress="euclidean", grid_cell=0.25, action="path")
+    env.seed(5)
+    env.reset()
+    return env
+
+
+@pytest.mark.parametrize("family", ["cup3d", "swarm3d"])
+def test_the_env_path_action_steps_the_teachers_world_directions_as_its_residual(family):
+    """Without an observer the labels are the teacher's world-frame unit directions, and stepping them applies the
+    teacher's own residual, in 3-D, one drone or eight with repulsion."""
+    env = _world_env(family)
+    assert env.path_action and env.observer is None
+    teacher = Teacher(env, margin=0.2, replan_every=0)
+    reference = ShortestPathFollower(margin=0.2, replan_every=0)
+    reference.reset_sim(env.sim)
+    for _ in range(25):
+        labels = teacher.labels()
+        np.testing.assert_allclose(np.linalg.norm(labels, axis=-1), 1.0, atol=1e-6)
+        np.testing.assert_allclose(labels.reshape(env.B, env.N, 3), reference.direction(env.sim), atol=1e-6)
+        before = env.sim.pos.copy()
+        expected = reference.act_sim(env.sim)
+        u = direction_residual(env.sim, labels.reshape(env.B, env.N, 3).astype(float))
+        np.testing.assert_allclose(u, expected, atol=1e-5)
+        env.step(labels)
+        moved = ~env.sim.arrived
+        assert np.all(np.isfinite(env.sim.pos)) and np.any(np.linalg.norm(env.sim.pos - before, axis=-1)[moved] > 0)
+
+
+def test_a_zero_direction_means_the_goals_and_the_rule_keeps_the_box():
+    """An output shorter than 1e-6 is read as the goal's direction; any output's residual stays in the box."""
+    env = _world_env("cup3d", n_worlds=4)
+    sim = env.sim
+    to_goal = sim.goal - sim.pos
+    goal_way = path_residual(sim, to_goal / np.linalg.norm(to_goal, axis=-1, keepdims=True))
+    np.testing.assert_allclose(direction_residual(sim, np.zeros_like(sim.pos)), goal_way)
+    rng = np.random.default_rng(1)
+    u = direction_residual(sim, rng.normal(size=sim.pos.shape) * 5.0)
+    assert np.all(np.abs(u) <= sim.config.u_max + 1e-12)
+
+
+def test_env_path_action_is_checked_by_name_where_it_is_set():
+    """``action`` of the env, the config's ``env.action`` and a model spec's: a bad value, a path action with the
+    observer (which says it itself) and a path action on RLlib are refused, each naming the field."""
+    from training.archive import ModelSpec
+    from training.config import EnvSection, TrainConfig, TrainSection
+
+    cfg, sampler = families.make_family("cup3d")
+    with pytest.raises(ValueError, match="action must be one of"):
+        SwarmVecEnv(cfg, 1, sampler=sampler, progress="euclidean", action="direction")
+    with pytest.raises(ValueError, match="path_agree must be a cosine"):
+        SwarmVecEnv(cfg, 1, sampler=sampler, progress="euclidean", action="path", path_agree=2.0)
+    trap, trap_sampler = families.make_family("trap_U")
+    with pytest.raises(ValueError, match="with an observer set observer.action"):
+        SwarmVecEnv(trap, 1, sampler=trap_sampler, observer=PATH, action="path")
+    with pytest.raises(ValueError, match="env.action must be one of"):
+        EnvSection(family="cup3d", action="push")
+    with pytest.raises(ValueError, match="env.path_agree must be a cosine"):
+        EnvSection(family="cup3d", action="path", path_agree=-3)
+    with pytest.raises(ValueError, match="set env.observer.action instead"):
+        EnvSection(family="", mixture=({"family": "trap_U"},), action="path")
+    with pytest.raises(ValueError, match="env.action = 'path' runs with train.backend 'sb3' only"):
+        TrainConfig(env=EnvSection(family="cup3d", action="path"), train=TrainSection(backend="rllib"))
+    spec = {"obs_dim": 10, "dim": 3, "u_max": 1.5, "net_arch": (8,), "log_std_init": 0.0, "goal_features": False}
+    assert ModelSpec(**spec, action="path").action == "path"
+    with pytest.raises(ValueError, match="action must be one of"):
+        ModelSpec(**spec, action="paths")
+    with pytest.raises(ValueError, match="its observer says it"):
+        ModelSpec(**{**spec, "dim": 2, "obs_dim": PATH.obs_dim}, observer=PATH.to_mapping(), action="path")
+    env = _world_env("cup3d", n_worlds=1)
+    env.reset()
+    with pytest.raises(ValueError, match="actions must be finite and within"):
+        env.step(np.array([[np.nan, 0.0, 0.0]], np.float32))
+
+
+def _path_model(tmp_path, agree: float = AGREE):
+    """A small untrained world-frame path-action model saved as the trainer saves one, and its archive's path."""
+    from stable_baselines3 import PPO
+
+    from training.archive import ModelSpec, policy_kwargs, save_model
+
+    env = _world_env("swarm3d", n_worlds=1)
+    spec = ModelSpec(obs_dim=env.observation_space.shape[0], dim=3, u_max=float(env.action_space.high[0]),
+                     net_arch=(16,), log_std_init=0.0, goal_features=True, action="path", path_agree=agree)  # fmt: skip
+    model = PPO("MlpPolicy", env, policy_kwargs=policy_kwargs(spec), seed=0, device="cpu", n_steps=8, batch_size=8)
+    path = tmp_path / "model.zip"
+    save_model(model, path, spec)
+    return path
+
+
+def test_a_saved_env_path_model_acts_by_the_rule_on_the_sim_the_env_and_the_quadrotor(tmp_path):
+    """Loaded, a world-frame path-action model is a ``SimPolicy`` whose residuals are the rule on its outputs'
+    directions; the PettingZoo env face gives the same actions; it flies the quadrotor swarm on the point layout;
+    ``#path_agree=`` changes the rule's cosine, ``#path_push=`` and a batch of bare observations are refused."""
+    from baselines.policies import SimPolicy
+    from swarm_env import SwarmEnv, get_scenario
+    from training.policy import PathPolicy, load
+    from training.suite import as_sim_policy
+
+    path = _path_model(tmp_path)
+    policy = load(path)
+    assert isinstance(policy, PathPolicy) and isinstance(policy, SimPolicy) and as_sim_policy(policy) is policy
+    env = _world_env("swarm3d", n_worlds=2)
+    sim = env.sim
+    policy.reset_sim(sim)
+    u = policy.act_sim(sim)
+    outputs, _ = policy.model.predict(sim.observe().reshape(sim.B * sim.N, -1), deterministic=True)
+    np.testing.assert_allclose(u, direction_residual(sim, np.asarray(outputs, float).reshape(sim.B, sim.N, 3)))
+    assert np.all(np.abs(u) <= sim.config.u_max + 1e-12)
+    with pytest.raises(ValueError, match="outputs directions of travel"):
+        policy.act_batch(sim.observe().reshape(sim.B * sim.N, -1))
+    assert load(f"{path}#path_agree=1").agree == 1.0 and policy.agree == AGREE
+    for spec, message in ((f"{path}#path_push=corner", "#path_push= is for a model on the residual observer"),
+                          (f"{path}#path_agree=7", "must be a cosine")):  # fmt: skip
+        with pytest.raises(ValueError, match=message):
+            load(spec)
+    # The quadrotor swarm (16 drones, u_max 1): its rows are the point layout plus attitude and body rates.
+    quad = SwarmEnv(get_scenario("swarm16_3d"))
+    obs, _ = quad.reset(seed=3)
+    policy.reset(quad, seed=3)
+    acts = policy.act(obs)
+    np.testing.assert_allclose(
+        np.stack([acts[a] for a in quad.possible_agents]), policy.act_sim(quad.sim)[0], rtol=1e-6
+    )
+    assert all(np.all(np.abs(a) <= quad.config.u_max + 1e-6) for a in acts.values())
+    quad.step(acts)
+
+
+def test_the_residual_models_on_the_envs_observation_refuse_path_options(tmp_path):
+    """A residual model on the env's own observation has no rule to change: ``#path_agree=`` is refused, not
+    ignored."""
+    from pathlib import Path
+
+    from training.policy import load
+
+    model = Path(__file__).resolve().parents[1] / "training" / "models" / "cup3d_sym_sw9"
+    with pytest.raises(ValueError, match="need a path-action model; its action is 'residual'"):
+        load(f"{model}#path_agree=1")
+
+
+def test_dagger_on_world_directions_fits_unit_labels_and_rolls_out_by_its_own_cosine():
+    """DAgger with ``env.action = "path"``: the mode loss is accepted (directions), ``rollout_path_agree`` swaps the
+    env's cosine for the rollouts and restores it after; the student's outputs turn toward the teacher's labels."""
+    import torch as th
+    from stable_baselines3 import PPO
+
+    from training.imitation import ImitationSection, imitate, policy_mean
+
+    th.manual_seed(0)
+    env = _world_env("cup3d", n_worlds=4)
+    env.set_path_agree(1.0)
+    model = PPO("MlpPolicy", env, policy_kwargs={"net_arch": [32]}, seed=0, device="cpu")
+    section = ImitationSection(teacher="shortest", iterations=2, steps_per_iteration=40, epochs=10, batch_size=256,
+                               value_rounds=0, loss="mode", mode_kappa=8.0, replan_every=0,
+                               rollout_path_agree=AGREE)  # fmt: skip
+    seen: list[float] = []
+    step = env.step_wait
+
+    def spy():
+        seen.append(env.path_agree)
+        return step()
+
+    env.step_wait = spy
+    def start_cosines() -> np.ndarray:
+        """The student's cosine to the teacher's label at the start states of the rollouts' first layouts."""
+        env.seed(0)  # as imitate seeds the env
+        obs = env.reset()
+        teacher = Teacher(env, margin=section.margin, replan_every=0)
+        labels = teacher.labels()
+        teacher.close()
+        with th.no_grad():
+            out = policy_mean(model.policy, th.as_tensor(obs)).numpy()
+        return np.sum(out * labels, axis=-1) / np.linalg.norm(out, axis=-1)
+
+    before = start_cosines()
+    rows = imitate(model, env, section, seed=0)
+    assert set(seen) == {AGREE} and env.path_agree == 1.0
+    assert rows[-1]["loss"] < rows[0]["loss"]
+    after = start_cosines()
+    assert after.mean() > 0.7 and np.all(after > before), (before, after)  # every start turned toward its label
+
+
+def test_the_3d_path_config_builds_path_envs_and_saves_the_action_with_the_model():
+    """``training/configs/mix3d_path.toml``: every component env acts by directions, and the spec the trainer saves
+    carries the action and its cosine, so a loaded model acts by the rule it was trained with."""
+    from pathlib import Path
+
+    from stable_baselines3 import PPO
+
+    from training.builders import make_vec_env
+    from training.checkpoints import model_spec
+    from training.config import load_config
+
+    cfg = load_config(Path(__file__).resolve().parents[1] / "training" / "configs" / "mix3d_path.toml")
+    assert cfg.env.action == "path" and cfg.imitation.loss == "mode"
+    small = dataclasses.replace(cfg.env, mixture=tuple({**c, "n_worlds": 2, "splits": 1} for c in cfg.env.mixture))
+    venv = make_vec_env(small)
+    assert all(e.path_action and e.path_agree == cfg.env.path_agree for e in venv.envs)
+    model = PPO("MlpPolicy", venv, policy_kwargs={"net_arch": [8]}, device="cpu", n_steps=8, batch_size=8)
+    spec = model_spec(cfg, model)
+    assert spec.action == "path" and spec.path_agree == cfg.env.path_agree and spec.observer is None

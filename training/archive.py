@@ -30,6 +30,7 @@ from pathlib import Path
 from typing import Any
 
 from swarm_env.fileio import atomic_write
+from training.path_residual import ACTIONS, AGREE
 
 #: Members SB3 writes, plus ours; anything else is refused.
 SB3_MEMBERS = (
@@ -80,11 +81,21 @@ class ModelSpec:
     activation: str = "tanh"
     #: The observer's inputs standardised by statistics saved with the weights (``training.features``).
     input_norm: bool = False
+    #: What a model on the env's own observation outputs (``training.path_residual.ACTIONS``): the residual, or a
+    #: world-frame direction of travel acted by the path rule with the field's cosine ``path_agree``. A model on
+    #: the observer keeps ``residual`` here: its observer settings say it.
+    action: str = "residual"
+    path_agree: float = AGREE
 
     def __post_init__(self) -> None:
-        from swarm_env.validation import require_choice, require_finite, require_int
+        from swarm_env.validation import require_choice, require_cosine, require_finite, require_int
 
         require_choice("activation", self.activation, ACTIVATIONS)
+        require_choice("action", self.action, ACTIONS)
+        require_cosine("path_agree", self.path_agree)
+        object.__setattr__(self, "path_agree", float(self.path_agree))
+        if self.action != "residual" and self.observer is not None:
+            raise ValueError(f"action = {self.action!r} is for a model on the env's observation; its observer says it")
 
         require_int("obs_dim", self.obs_dim)
         if self.dim not in (2, 3) or isinstance(self.dim, bool):
@@ -303,6 +314,8 @@ def _spec_beside(path: Path) -> ModelSpec:
                 observer=None if observer is None else observer.to_mapping(),
                 activation=ppo.activation,
                 input_norm=ppo.input_norm,
+                action=train_cfg.env.action,
+                path_agree=train_cfg.env.path_agree,
             )
     raise _fail(path, f"no {META} entry and no config.toml with scenario.toml beside it")
 

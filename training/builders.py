@@ -59,7 +59,9 @@ def make_vec_env(env: EnvSection) -> Any:
         from training.mixture import GainRanges, MixtureVecEnv
 
         gains = GainRanges(**env.gains)
-        return MixtureVecEnv(env._components, observer_config(env), env.mix_seed, env.grid_cell, gains)
+        return MixtureVecEnv(
+            env._components, observer_config(env), env.mix_seed, env.grid_cell, gains, env.action, env.path_agree
+        )
     scenario, sampler = build_scenario(env)
     return SwarmVecEnv(
         scenario,
@@ -68,6 +70,8 @@ def make_vec_env(env: EnvSection) -> Any:
         progress=env.progress,
         grid_cell=env.grid_cell,
         observer=observer_config(env),
+        action=env.action,
+        path_agree=env.path_agree,
     )
 
 

@@ -18,12 +18,16 @@ from training.config import TrainConfig
 log = logging.getLogger("training.train")
 
 
-def act_fn(model: Any):
-    from training.policy import SimActor, observer_of
+def act_fn(model: Any, env: Any):
+    """How ``model`` acts in evaluation rollouts (``training.evaluation``): a ``SimPolicy`` where its outputs need
+    the simulator (the residual observer's features; path actions of the env section ``env``), else a batch map."""
+    from training.policy import PathPolicy, SimActor, observer_of
 
     observer = observer_of(model)
     if observer is not None:
         return SimActor(model, observer)
+    if env.action == "path":
+        return PathPolicy(model, agree=env.path_agree)
     return lambda obs: model.predict(obs, deterministic=True)[0]
 
 
@@ -65,7 +69,7 @@ def make_callback(
                 state.zero_val = validate(None)
             if state.imitation_rows and self.model.num_timesteps == 0 and state.best_step < 0 and ev.validate_every:
                 # The imitated policy PPO starts from is a candidate too: PPO must beat it to replace it.
-                state.best_val, state.best_step = validate(act_fn(self.model)), 0
+                state.best_val, state.best_step = validate(act_fn(self.model, cfg.env)), 0
                 nan = float("nan")  # no training episodes yet: only the validation point
                 state.rows.append({"steps": 0, "wall_s": state.wall_s, "success": nan, "ep_reward": nan,
                                    "ep_length": nan, "collect_fps": nan, "val_success": state.best_val})  # fmt: skip
@@ -98,7 +102,7 @@ def make_callback(
             }
             if n >= self.next_val:
                 self.next_val += ev.validate_every
-                val = validate(act_fn(self.model))
+                val = validate(act_fn(self.model, cfg.env))
                 row["val_success"] = val
                 self.logger.record("eval/val_success", val)
                 if val > state.best_val:

@@ -35,6 +35,8 @@ def model_spec(cfg: TrainConfig, model: Any) -> ModelSpec:
         observer=None if observer_config(cfg.env) is None else observer_config(cfg.env).to_mapping(),
         activation=cfg.ppo.activation,
         input_norm=cfg.ppo.input_norm,
+        action=cfg.env.action,
+        path_agree=cfg.env.path_agree,
     )
 
 

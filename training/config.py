@@ -14,10 +14,11 @@ from typing import Any
 
 from swarm_env.fileio import atomic_write_text
 from swarm_env.toml_io import parse_toml_value, read_toml
-from swarm_env.validation import dataclass_from_mapping, require_choice, require_int, require_positive
+from swarm_env.validation import dataclass_from_mapping, require_choice, require_cosine, require_int, require_positive
 from training.archive import ACTIVATIONS
 from training.families import family_dim, family_names
 from training.imitation import ImitationSection
+from training.path_residual import ACTIONS, AGREE
 from training.vec_env import PROGRESS_MODES, TRAIN_SEED_LOW
 
 log = logging.getLogger("training.train")
@@ -53,6 +54,13 @@ class EnvSection:
     #: The mixture's randomised ranges (``training.mixture.GainRanges``: ``u_max``, ``att_cap``); {} keeps
     #: the defaults.
     gains: Mapping[str, Any] = dc_field(default_factory=dict)
+    #: What the policy outputs on the env's own observation (``training.path_residual.ACTIONS``): ``residual``, or
+    #: ``path``, a world-frame direction of travel that the path rule turns into the residual; a model trained so
+    #: keeps it. With an observer, ``observer.action`` says it.
+    action: str = "residual"
+    #: With ``action = "path"``: the field's cosine to the direction above which the rule leaves the field's
+    #: sideways part alone (``training.path_residual``; the teacher's 0.85).
+    path_agree: float = AGREE
 
     def __post_init__(self) -> None:
         given = [bool(self.family), bool(self.scenario), bool(self.mixture)]
@@ -92,6 +100,14 @@ class EnvSection:
             object.__setattr__(self, "observer", obs)
         elif dims == [2]:  # a 2-D mixture always uses the observer; a 3-D one the env's own observation
             object.__setattr__(self, "observer", {})
+        require_choice("env.action", self.action, ACTIONS)
+        require_cosine("env.path_agree", self.path_agree)
+        object.__setattr__(self, "path_agree", float(self.path_agree))
+        if self.action != "residual" and self.observer is not None:
+            raise ValueError(
+                f"env.action = {self.action!r} is for the env's own observation; this env uses the residual observer "
+                "(a 2-D mixture always does): set env.observer.action instead"
+            )
         if self.family:
             require_choice("env.family", self.family, family_names())
         require_int("env.n_worlds", self.n_worlds)
@@ -222,6 +238,9 @@ class TrainConfig:
         if self.ppo.activation != "tanh" and self.train.backend != "sb3":
             raise ValueError(f"ppo.activation = {self.ppo.activation!r} runs with train.backend 'sb3' only (RLlib's "
                              f"policies here are tanh), got {self.train.backend!r}")  # fmt: skip
+        if self.env.action != "residual" and self.train.backend != "sb3":
+            raise ValueError(f"env.action = {self.env.action!r} runs with train.backend 'sb3' only (the ParallelEnv's "
+                             f"actions are residuals), got {self.train.backend!r}")  # fmt: skip
         if self.ppo.input_norm and not self.imitation.teacher:  # (imitation itself is refused off sb3, above)
             raise ValueError("ppo.input_norm takes its statistics from DAgger's first iteration: it needs "
                              "imitation.teacher")  # fmt: skip

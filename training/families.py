@@ -15,6 +15,7 @@ dynamics, field, reward) comes from the family's base scenario, which a training
 | ``swarm_shared`` | 8 | 3 walls | the same agents sharing one target area past the trap | stalls inside |
 | ``cup3d`` | 1 | 5 boxes | a 3-D cup between start and goal, its axis along x, y or z | stalls at the bottom |
 | ``swarm3d`` | 8 | 5 boxes | a lattice across the axis before a 3-D cup, a goal each past it | stalls inside |
+| ``clutter3d`` | 6 | 2 spheres, 2 boxes | a lattice crossing open 3-D clutter, a goal each | mostly none |
 
 ``make_family(name, **overrides)`` returns ``(config, sampler)``: the sampler's own draw from seed 0 (a
 valid scenario with the family's counts) and the sampler. Both build on the base scenario with
@@ -509,6 +510,77 @@ class Cup3DFamily:
         return (grid + rng.uniform(-0.15, 0.15, (n, 3))) * self.spacing
 
 
+@dataclass(frozen=True)
+class Clutter3DFamily:
+    """Open 3-D clutter for a swarm: ``n_agents`` on a jittered square lattice (``spacing``, m) across a random
+    direction of travel, each with its own goal on the same lattice ``length`` m along it, and ``n_obstacles``
+    spheres and axis-aligned boxes (alternating) of size ``size`` (m: a radius, a box's largest half-extent) round
+    the segment, none within ``clear`` of a start or a goal; the field alone mostly brings every agent in."""
+
+    base: ScenarioConfig
+    n_agents: int = 6
+    n_obstacles: int = 4
+    length: tuple[float, float] = (6.0, 11.0)
+    size: tuple[float, float] = (0.5, 1.6)
+    clear: float = 1.0
+    spacing: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.base.dim != 3:
+            raise ValueError(f"{self.base.name} needs a 3-D base scenario, got dim = {self.base.dim}")
+        require_int("n_agents", self.n_agents)
+        require_int("n_obstacles", self.n_obstacles, minimum=0)
+        for name in ("length", "size"):
+            _check_range(name, getattr(self, name))
+        require_positive("clear", self.clear, allow_zero=True)
+        require_positive("spacing", self.spacing)
+
+    def __call__(self, rng: np.random.Generator) -> ScenarioConfig:
+        low, high = np.asarray(self.base.domain_low) + 0.5, np.asarray(self.base.domain_high) - 0.5
+        n = self.n_agents
+        cols = math.ceil(math.sqrt(n))
+        i = np.arange(n)
+        grid = np.stack([i // cols - 0.5 * (cols - 1), i % cols - 0.5 * (cols - 1)], axis=-1) * self.spacing
+        for _ in range(100):
+            axis = rng.normal(size=3)
+            axis /= max(float(np.linalg.norm(axis)), 1e-9)
+            # Two unit vectors across the travel direction span the lattice.
+            side = np.cross(axis, np.eye(3)[int(np.argmin(np.abs(axis)))])
+            side /= np.linalg.norm(side)
+            across = np.stack([side, np.cross(axis, side)])  # (2, 3)
+            centre = 0.5 * (low + high) + rng.uniform(-1.0, 1.0, 3)
+            half = 0.5 * float(rng.uniform(*self.length))
+            starts = centre - half * axis + (grid + rng.uniform(-0.15, 0.15, (n, 2)) * self.spacing) @ across
+            goals = centre + half * axis + (grid + rng.uniform(-0.15, 0.15, (n, 2)) * self.spacing) @ across
+            ends = np.concatenate([starts, goals])
+            if np.any(ends < low) or np.any(ends > high):
+                continue
+            obstacles = []
+            for j in range(self.n_obstacles):
+                r = float(rng.uniform(*self.size))
+                # Centres round the segment, rejected near the ends (a fixed number of tries, then a new layout).
+                for _ in range(50):
+                    p = centre + rng.uniform(-1.0, 1.0) * half * axis + rng.uniform(-2.0, 2.0, 2) @ across
+                    if np.min(np.linalg.norm(ends - p, axis=-1)) > self.clear + r * math.sqrt(3):
+                        break
+                else:
+                    break
+                # Alternating kinds: the simulator needs the same count of each kind in every layout.
+                if j % 2 == 0:
+                    obstacles.append(ObstacleSpec("sphere", center=tuple(p), radius=r))
+                else:
+                    extents = tuple(float(x) for x in r * rng.uniform(0.4, 1.0, 3))
+                    obstacles.append(ObstacleSpec("box", center=tuple(p), half_extents=extents))
+            if len(obstacles) < self.n_obstacles:
+                continue
+            cfg = self.base.replace(
+                starts=tuple(map(tuple, starts)), goals=tuple(map(tuple, goals)), obstacles=tuple(obstacles)
+            )
+            if np.all(signed_distance(ends, cfg.obstacle_arrays()) > cfg.agent_radius + 0.15):
+                return cfg
+        raise ValueError(f"{self.base.name} layout does not fit the domain in 100 draws: reduce its ranges")
+
+
 #: The 3-D cup family's dynamics: ``TRAP_BASE`` in a 14 m cube (start-goal distances up to 13 m, as far as
 #: ``sphere3d_single``'s diagonal).
 CUP3D_BASE: dict[str, Any] = {
@@ -559,6 +631,11 @@ FAMILIES: dict[str, FamilySpec] = {
         "eight agents, a goal each, before a 3-D cup",
         # Before the mouth and clear of the bottom: a lattice 2 m across would stand in the walls of a narrow cup.
         {"n_agents": 8, "approach": (1.0, 6.0), "behind": (1.0, 4.0)},
+    ),
+    "clutter3d": FamilySpec(
+        Clutter3DFamily,
+        {**CUP3D_BASE, "name": "clutter3d", "agent_radius": 0.15, "agent_repulsion": 0.5, "goal_tolerance": 0.2},
+        "six agents, a goal each, through open 3-D clutter of spheres and boxes",
     ),
     "clutter": FamilySpec(ClutterFamily, {**WIDE_BASE, "name": "clutter"}, "open clutter of six small obstacles"),
     "swarm_own": FamilySpec(

@@ -9,7 +9,8 @@ every visited state with the teacher's residual in the goal frame, aggregate, an
 action on all labels so far. The student so learns from the states it reaches itself, stalls included.
 
 Labels are in the policy's action frame: the goal frame with the residual observer, the world without it
-(which is how a 3-D residual learns: the observer is 2-D only). The network is the PPO model's own actor
+(which is how a 3-D residual learns: the observer is 2-D only); with path actions they are the teacher's unit
+directions of travel instead of its residuals. The network is the PPO model's own actor
 (features, actor MLP, action head), so PPO continues from it (``train.total_steps > 0``) or the imitated
 policy is the model (``train.total_steps = 0``); ``value_rounds`` then fits PPO's critic to the imitated
 policy's returns. Only static goals (point goals or a target area's centre) can be taught: the teacher
@@ -22,7 +23,7 @@ import logging
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -75,10 +76,10 @@ class ImitationSection:
     #: cannot tell two labels apart (which side of a trap, sidestep now or later), the mean is a weaker push than
     #: either, and the field then carries the agent in; the median keeps the push of the majority (measured no
     #: better: README, "Why the student pushes too weakly").
-    #: ``mode`` (for directions, ``observer.action = "path"``): ``1 - exp(mode_kappa (cos - 1))`` of the angle
-    #: between the output and the label, plus a tenth of the output's squared distance from unit length. Its
-    #: minimiser is the labels' dominant direction (a kernel density's mode), not their mean: where labels split
-    #: between the two ways round a trap, the mean is "back against the field", the mode one of the ways.
+    #: ``mode`` (for directions: ``observer.action`` or ``env.action = "path"``): ``1 - exp(mode_kappa (cos - 1))``
+    #: of the angle between the output and the label, plus a tenth of the output's squared distance from unit
+    #: length. Its minimiser is the labels' dominant direction (a kernel density's mode), not their mean: where
+    #: labels split between the two ways round a trap, the mean is "back against the field", the mode one of the ways.
     loss: str = "mse"
     #: Concentration of the ``mode`` loss's kernel: about 1 / kappa rad^2 of angular spread (4: some 30 degrees).
     mode_kappa: float = 4.0
@@ -124,11 +125,11 @@ class ImitationSection:
     #: whose forward passes a second thread changed and slowed); 0: the run's. 2 gave the weights of 1 bit for
     #: bit on this machine (tests/test_imitation.py); the shipped config's fits took 394 s against 644 s.
     fit_threads: int = 0
-    #: With the observer's ``action = "path"``: the path rule's cosine (``observer.path_agree``) by which the
-    #: rollouts turn the executed directions, teacher's and student's, into residuals; the model is saved with
-    #: the observer's. Unset: the observer's. Only the states the rollouts visit depend on it, and so the
-    #: weights; the labels are directions either way. The shipped model rolls out by the teacher's 0.85 and
-    #: acts by 1 (README, "The fifth version").
+    #: With path actions (``observer.action`` or ``env.action = "path"``): the path rule's cosine (``path_agree``)
+    #: by which the rollouts turn the executed directions, teacher's and student's, into residuals; the model is
+    #: saved with its own. Unset: its own. Only the states the rollouts visit depend on it, and so the weights;
+    #: the labels are directions either way. The shipped model rolls out by the teacher's 0.85 and acts by 1
+    #: (README, "The fifth version").
     rollout_path_agree: float | None = None
     #: The share (0-1) of each fitted batch whose observations show the velocity and history blocks as at an
     #: episode's start (zero: no motion yet, no history lived), their labels kept: the teacher's label depends on
@@ -210,9 +211,9 @@ class Teacher:
 
     def labels(self) -> NDArray[np.float32]:
         """The teacher's residual of every slot ``(B N, dim)`` as the policy's action, within the action box; with
-        the observer's ``action = "path"``, its unit direction of travel."""
-        observer, sim = self.env.observer, self.env.sim
-        if observer is not None and observer.config.action == "path":
+        path actions (the observer's or the env's ``action = "path"``), its unit direction of travel."""
+        sim = self.env.sim
+        if self.env.path_action:
             a = self._action_frame(self.follower.direction(sim))
         else:
             a = self._action_frame(self.follower.act_sim(sim))
@@ -276,13 +277,17 @@ def imitate(model: Any, venv: Any, cfg: ImitationSection, seed: int) -> list[dic
     obs = venv.reset()
     envs = sub_envs(venv)
     turns = symmetry_turns(cfg.symmetry, envs)
-    path_action = all(env.observer is not None and env.observer.config.action == "path" for env in envs)
+    path_action = all(env.path_action for env in envs)
     if cfg.loss == "mode" and not path_action:
-        raise ValueError("imitation.loss = 'mode' fits directions: it needs the residual observer's action = 'path'")
+        raise ValueError(
+            "imitation.loss = 'mode' fits directions: it needs path actions (observer.action or env.action)"
+        )
     rollout_rule = cfg.rollout_path_agree is not None
     if rollout_rule and not path_action:
-        raise ValueError("imitation.rollout_path_agree sets the path rule: it needs the observer's action = 'path'")
-    saved_rules = [(env, env.observer.config) for env in envs] if rollout_rule else []  # empty: nothing to swap
+        raise ValueError(
+            "imitation.rollout_path_agree sets the path rule: it needs path actions (observer.action or env.action)"
+        )
+    saved_rules: list[tuple[SwarmVecEnv, float]] = []  # (env, its own cosine) while the rollouts use another
     fresh = fresh_columns(envs) if cfg.fresh_start > 0 else None
     teachers = [Teacher(env, cfg.margin, cfg.replan_every, cfg.teacher) for env in envs]
     params = [*policy.features_extractor.parameters(), *policy.mlp_extractor.policy_net.parameters()]
@@ -300,8 +305,8 @@ def imitate(model: Any, venv: Any, cfg: ImitationSection, seed: int) -> list[dic
     # Drawn only when on, so that a run without it keeps the random stream (and the weights) of earlier versions.
     noise = rng.normal(0.0, cfg.action_noise * bound, (len(obs), data_y.shape[1])) if cfg.action_noise else 0.0
     rows: list[dict[str, Any]] = []
-    for env, rule in saved_rules:
-        env.observer.config = replace(rule, path_agree=cfg.rollout_path_agree)
+    if rollout_rule:
+        saved_rules = [(env, env.set_path_agree(cfg.rollout_path_agree)) for env in envs]
     try:
         for it in range(cfg.iterations):
             t0 = time.perf_counter()
@@ -388,8 +393,8 @@ def imitate(model: Any, venv: Any, cfg: ImitationSection, seed: int) -> list[dic
     finally:
         for t in teachers:
             t.close()
-        for env, rule in saved_rules:  # PPO and the saved model act by the observer's own
-            env.observer.config = rule
+        for env, agree in saved_rules:  # PPO and the saved model act by the env's own
+            env.set_path_agree(agree)
     for r in range(cfg.value_rounds):
         t0 = time.perf_counter()
         obs, loss = _fit_value(model, venv, obs, cfg, rng)

@@ -35,6 +35,7 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepR
 from swarm_env.validation import require_choice, require_int
 from training.families import family_names, make_family
 from training.observation import ObserverConfig
+from training.path_residual import AGREE
 from training.vec_env import SharedSlotsVecEnv, SwarmVecEnv
 
 MIX_FIELDS = ("tapf", "hpf")
@@ -128,6 +129,8 @@ class MixtureVecEnv(SharedSlotsVecEnv):
         mix_seed: int = 0,
         grid_cell: float = 0.25,
         gains: GainRanges | None = None,
+        action: str = "residual",
+        path_agree: float = AGREE,
     ) -> None:
         if not components:
             raise ValueError("mixture needs at least one component, got none")
@@ -145,7 +148,14 @@ class MixtureVecEnv(SharedSlotsVecEnv):
                 scenario, sampler = make_family(comp.family, comp.family_params, **over)
                 self.envs.append(
                     SwarmVecEnv(
-                        scenario, int(size), sampler=sampler, grid_cell=grid_cell, observer=observer, action_bound=bound
+                        scenario,
+                        int(size),
+                        sampler=sampler,
+                        grid_cell=grid_cell,
+                        observer=observer,
+                        action_bound=bound,
+                        action=action,
+                        path_agree=path_agree,
                     )
                 )
                 self.labels.append(f"{comp.family}/{comp.field}")

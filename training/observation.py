@@ -46,7 +46,7 @@ from swarm_env.geometry import free_distance
 from swarm_env.neighbors import k_nearest
 from swarm_env.sim import SwarmSim
 from swarm_env.validation import require_choice, require_cosine, require_int, require_positive
-from training.path_residual import AGREE, PUSHES, path_residual
+from training.path_residual import ACTIONS, AGREE, PUSHES, direction_residual
 
 Array = NDArray[np.float64]
 
@@ -56,8 +56,6 @@ _TRACE_STEPS = 12
 _PARKED_SEEN = 8
 #: Columns of the velocity block, where it is on: after the goal (2) and field (3) blocks.
 VELOCITY_COLUMNS = slice(5, 7)
-#: What the policy's outputs are (module doc): the residual itself, or a direction of travel.
-ACTIONS = ("residual", "path")
 
 
 @dataclass(frozen=True)
@@ -297,7 +295,5 @@ class ResidualObserver:
         _, e, e_perp = goal_frame(sim.pos, sim.goal)
         u = a[..., :1] * e + a[..., 1:] * e_perp
         if self.config.action == "path":
-            norm = np.sqrt(np.sum(u * u, axis=-1, keepdims=True))
-            s = np.where(norm > 1e-6, u / np.maximum(norm, 1e-6), e)
-            return path_residual(sim, s, self.config.path_agree, push=self.config.path_push)
+            return direction_residual(sim, u, self.config.path_agree, self.config.path_push, zero=e)
         return np.clip(u, -sim.config.u_max, sim.config.u_max)

@@ -12,8 +12,10 @@ corner ``u_max sign(s)``, which advances farthest along ``s`` against any field 
 Against an attraction above ``u_max``, as in the pocket of an L, the parallel push only holds the agent still.
 
 The teacher (``training.shortest_path``) takes ``s`` from its distance maps; a student with
-``observer.action = "path"`` (``training.observation``) learns ``s`` and acts by the same rule, so it never
-holds itself against the field: whatever direction it picks, it moves along it as fast as the box allows.
+``observer.action = "path"`` (``training.observation``, in the goal frame) or, on the env's own observation,
+``env.action = "path"`` (in the world frame: the 3-D residual) learns ``s`` and acts by the same rule
+(``direction_residual``), so it never holds itself against the field: whatever direction it picks, it moves
+along it as fast as the box allows.
 """
 
 from __future__ import annotations
@@ -29,6 +31,8 @@ Array = NDArray[np.float64]
 
 #: The field's cosine to the path above which its sideways part is left alone (about 30 degrees).
 AGREE = 0.85
+#: What a policy's outputs are: ``residual``, the residual u itself; ``path``, a direction of travel (module doc).
+ACTIONS = ("residual", "path")
 #: The pushes where the drift would not advance (module doc); the teacher's is the first.
 PUSHES = ("parallel", "corner", "freeing")
 #: ``freeing``: the advance along the path, as a fraction of ``u_max``, below which a push holds the agent.
@@ -75,3 +79,17 @@ def path_residual(sim: Any, s: Array, agree: float = AGREE, parked_push: bool = 
             fallback = np.where(frees[..., None], corner, parallel)
     stuck = np.sum((force + u) * s, axis=-1) < slow
     return np.where(stuck[..., None], fallback, u)
+
+
+def direction_residual(
+    sim: Any, a: Array, agree: float = AGREE, push: str = "parallel", zero: Array | None = None
+) -> Array:
+    """Residuals ``(B, N, dim)`` by the path rule on the directions of the world-frame outputs ``a`` ``(B, N, dim)``
+    of a path-action policy (normalised; an output shorter than 1e-6 means ``zero``'s direction, by default the
+    goal's)."""
+    norm = np.sqrt(np.sum(a * a, axis=-1, keepdims=True))
+    if zero is None:
+        to_goal = sim.goal - sim.pos
+        zero = to_goal / np.maximum(np.linalg.norm(to_goal, axis=-1, keepdims=True), 1e-9)
+    s = np.where(norm > 1e-6, a / np.maximum(norm, 1e-6), zero)
+    return path_residual(sim, s, agree, push=push)

@@ -14,6 +14,10 @@ A model trained on the point model's observation also flies the quadrotor (``dyn
 rows are the point layout followed by attitude and body rates: it reads the point layout and its residual keeps
 its meaning (a velocity added to the field's, which the drone's PD controller tracks).
 
+A model on the env's own observation trained with ``env.action = "path"`` outputs a world-frame direction of
+travel: :class:`PathPolicy` turns it into the residual by the teacher's rule (``training.path_residual``) on the
+env's simulator, so it acts on the simulator's state too (a ``SimPolicy``); ``#path_agree=`` sets the rule's cosine.
+
 A model trained with the residual observer (``training.observation``; its settings travel inside the
 model) computes its own goal-frame sensors from the env's simulator (range scan, own history, neighbours)
 and its actions are turned from the goal frame to the world's: :class:`SimActor` does this for B worlds of
@@ -31,7 +35,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from swarm_env.spaces import ObservationLayout
+from swarm_env.validation import require_cosine
 from training.observation import ObserverConfig, ResidualObserver
+from training.path_residual import AGREE, direction_residual
 
 Obs = dict[str, NDArray[np.float32]]
 
@@ -117,8 +123,10 @@ class TrainedPolicy:
             self.actor.reset_sim(env.sim)
             self.u_max = float(cfg.u_max)
             return
-        agent = env.possible_agents[0]
-        obs_dim = int(env.observation_space(agent).shape[0])
+        self._fit_layout(cfg, int(env.observation_space(env.possible_agents[0]).shape[0]))
+
+    def _fit_layout(self, cfg: Any, obs_dim: int) -> None:
+        """Read rows of ``obs_dim`` columns of scenario ``cfg`` and its action bound; refuse a layout that differs."""
         # A point-model policy flies the quadrotor by the same velocity-level residual: it reads the point
         # layout, which the quadrotor's observation holds as its prefix, and leaves attitude and body rates unseen.
         point = ObservationLayout(cfg.dim, cfg.k_neighbors, cfg.k_obstacles).size
@@ -148,6 +156,41 @@ class TrainedPolicy:
             return {a: u[self._rows[a]] for a in names}
         u = self.act_batch(np.stack([observations[a] for a in names]))
         return {a: u[k] for k, a in enumerate(names)}
+
+
+class PathPolicy(TrainedPolicy):
+    """A model on the env's own observation whose outputs are world-frame directions of travel (``env.action =
+    "path"``): the path rule (``training.path_residual``) with the field's cosine ``agree`` turns them into
+    residuals on the simulator's state; also a ``SimPolicy`` on the batched core."""
+
+    def __init__(self, model: Any, name: str = "trained", agree: float = AGREE) -> None:
+        super().__init__(model, name)
+        require_cosine("path_agree", agree)
+        self.agree = float(agree)
+
+    def reset(self, env: Any, seed: int | None) -> None:
+        super().reset(env, seed)
+        self._env = env
+        self._rows = {a: i for i, a in enumerate(env.possible_agents)}
+
+    def reset_sim(self, sim: Any) -> None:
+        """Check that the model reads the rows of ``sim`` (after its reset)."""
+        self._fit_layout(sim.config, sim.obs_dim)
+
+    def act_sim(self, sim: Any) -> NDArray[np.float64]:
+        """Residuals ``(B, N, dim)`` for every agent of ``sim``, within ``+-u_max``."""
+        obs = sim.observe().reshape(sim.B * sim.N, self.env_obs_dim)[:, : self.obs_dim]
+        a, _ = self.model.predict(obs, deterministic=True)
+        return direction_residual(sim, np.asarray(a, float).reshape(sim.B, sim.N, self.dim), self.agree)
+
+    def act_batch(self, obs: NDArray[np.float32]) -> NDArray[np.float32]:
+        raise ValueError(f"policy {self.name!r} outputs directions of travel: it acts on the simulator (act_sim)")
+
+    def act(self, observations: Obs) -> Obs:
+        if not observations:
+            return {}
+        u = self.act_sim(self._env.sim)[0].astype(np.float32)
+        return {a: u[self._rows[a]] for a in observations}
 
 
 class ObserverPolicy(TrainedPolicy):
@@ -189,20 +232,28 @@ def load(path: str | os.PathLike[str]) -> TrainedPolicy:
     from training.archive import build_policy, read_archive
 
     file = model_path(path)
-    model = build_policy(read_archive(file))
+    archive = read_archive(file)
+    model = build_policy(archive)
     observer = observer_of(model)
     if observer is None:
         if blank:
             raise ValueError(f"{file}: #blank= needs a model trained with the residual observer")
-        return TrainedPolicy(model, name=str(path))
+        if archive.spec.action != "path":
+            if set(settings) & {"path_agree", "path_push"}:
+                raise ValueError(
+                    f"{file}: #path_agree= / #path_push= need a path-action model; its action is 'residual'"
+                )
+            return TrainedPolicy(model, name=str(path))
+        if "path_push" in settings:
+            raise ValueError(f"{file}: #path_push= is for a model on the residual observer")
+        agree = _agree_option(settings, archive.spec.path_agree)
+        name = str(path) if "path_agree" not in settings else f"{path} (path_agree {agree:g})"
+        return PathPolicy(model, name=name, agree=agree)
     policy = ObserverPolicy(model, name=str(path))
     if "path_agree" in settings:
         if observer.action != "path":
             raise ValueError(f"{file}: #path_agree= needs a path-action model; its action is {observer.action!r}")
-        try:
-            agree = float(settings["path_agree"])
-        except ValueError:
-            raise ValueError(f"#path_agree= must be a number, got {settings['path_agree']!r}") from None
+        agree = _agree_option(settings, observer.path_agree)
         policy.actor.config = observer = dataclasses.replace(observer, path_agree=agree)
         policy.name = f"{path} (path_agree {agree:g})"
     if "path_push" in settings:
@@ -221,3 +272,15 @@ def load(path: str | os.PathLike[str]) -> TrainedPolicy:
         policy.actor.blank = tuple(n for n in names if n != "parked")
         policy.name = f"{path} (blank {blank})"
     return policy
+
+
+def _agree_option(settings: dict[str, str], default: float) -> float:
+    """The ``#path_agree=`` option of a model path as a cosine (``default`` without one)."""
+    if "path_agree" not in settings:
+        return float(default)
+    try:
+        agree = float(settings["path_agree"])
+    except ValueError:
+        raise ValueError(f"#path_agree= must be a number, got {settings['path_agree']!r}") from None
+    require_cosine("#path_agree=", agree)
+    return agree

@@ -54,7 +54,7 @@ def evaluate_model(cfg: TrainConfig, model: Any) -> dict[str, Any]:
     sets = evaluation_sets(cfg.env)
     _, scenario, _ = sets[0]
     seeds = list(range(cfg.eval.test_seed, cfg.eval.test_seed + cfg.eval.episodes))
-    act = act_fn(model)
+    act = act_fn(model, cfg.env)
     results = {label: compare(sc, seeds, act, sa) for label, sc, sa in sets}
     result: dict[str, Any] = {"train": results[sets[0][0]], "families": {}, "easy": {}}
     if cfg.env.mixture:

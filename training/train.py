@@ -21,7 +21,8 @@ the model, its config (and the scenario it resolved to), the evaluation and the 
 
 Config file sections (every key optional; defaults in the dataclasses below): ``[env]`` (family or
 scenario, field, n_worlds, progress, grid_cell, ``overrides`` for scenario fields, ``family_params``; or a
-``mixture`` of families with ``mix_seed``, the residual ``observer`` and the randomised ``gains``),
+``mixture`` of families with ``mix_seed``, the residual ``observer`` and the randomised ``gains``; ``action``
+and ``path_agree``: residuals or, on the env's own observation, directions of travel),
 ``[imitation]`` (DAgger from the shortest-path teacher before PPO, ``training.imitation``; off unless
 ``teacher = "shortest"``; with ``train.total_steps = 0`` the imitated policy is the model),
 ``[ppo]`` (SB3 PPO hyper-parameters and ``net_arch``), ``[train]`` (total_steps, seed, checkpoint_every,

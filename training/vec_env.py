@@ -7,7 +7,8 @@ One shared policy acts for every slot (parameter sharing).
 | | |
 | --- | --- |
 | Observation | ``SwarmSim.observe()`` of the slot's agent, ``(obs_dim,)`` float32 (layout in ``SwarmEnv``) |
-| Action | the residual u_i, ``Box(-u_max, u_max, (dim,))``; clipped to the box before the step |
+| Action | the residual u_i, ``Box(-u_max, u_max, (dim,))``; clipped to the box before the step (with |
+| | ``action="path"``: a direction of travel, turned into u_i by the path rule, ``training.path_residual``) |
 | Reward | the scenario's reward (``RewardWeights``); with ``progress="geodesic"`` its progress term is the |
 | | decrease of the shortest-path distance round the obstacles (``training.geodesic``), not the straight one |
 
@@ -35,6 +36,7 @@ disjoint from the held-out evaluation seeds, which are below ``2**32`` (``traini
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -46,9 +48,10 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices,
 
 from swarm_env.config import ScenarioConfig
 from swarm_env.sim import LayoutSampler, SwarmSim
-from swarm_env.validation import require_choice, require_positive
+from swarm_env.validation import require_choice, require_cosine, require_positive
 from training.geodesic import GeodesicMaps
 from training.observation import ObserverConfig, ResidualObserver
+from training.path_residual import ACTIONS, AGREE, direction_residual
 
 #: Training layouts are drawn from seeds at or above this; held-out evaluation seeds lie below it.
 TRAIN_SEED_LOW = 2**32
@@ -103,6 +106,9 @@ class SwarmVecEnv(SharedSlotsVecEnv):
             the scenario's ``u_max`` per axis after the turn).
         action_bound: the action box's bound with an observer (default the scenario's ``u_max``); a mixture
             of scenarios with different ``u_max`` shares the largest.
+        action: without an observer, what the actions are (``training.path_residual.ACTIONS``): ``residual``
+            (u itself) or ``path``, a world-frame direction of travel that the path rule turns into the residual
+            (``direction_residual``, with the field's cosine ``path_agree``); an observer says it itself.
     """
 
     def __init__(
@@ -115,8 +121,17 @@ class SwarmVecEnv(SharedSlotsVecEnv):
         world_seed_low: int = TRAIN_SEED_LOW,
         observer: ObserverConfig | None = None,
         action_bound: float | None = None,
+        action: str = "residual",
+        path_agree: float = AGREE,
     ) -> None:
         require_choice("progress", progress, PROGRESS_MODES)
+        require_choice("action", action, ACTIONS)
+        require_cosine("path_agree", path_agree)
+        if observer is not None and action != "residual":
+            raise ValueError(
+                f"action = {action!r} is for the env's own observation; with an observer set observer.action"
+            )
+        self.action, self.path_agree = action, float(path_agree)
         require_positive("grid_cell", grid_cell)
         if not isinstance(world_seed_low, int) or not 0 <= world_seed_low < 2**62:
             raise ValueError(f"world_seed_low must be an integer in [0, 2**62), got {world_seed_low!r}")
@@ -160,6 +175,22 @@ class SwarmVecEnv(SharedSlotsVecEnv):
         self.world_seeds_used: list[int] = []
         #: Called with the worlds' indices after they reset (e.g. a teacher's maps, ``training.imitation``).
         self.reset_hooks: list[Callable[[NDArray[np.intp]], None]] = []
+
+    @property
+    def path_action(self) -> bool:
+        """Whether the actions are directions of travel (the observer's or the env's ``action = "path"``)."""
+        return self.action == "path" or (self.observer is not None and self.observer.config.action == "path")
+
+    def set_path_agree(self, agree: float) -> float:
+        """Act by the path rule with the field's cosine ``agree`` from now on; returns the cosine it replaces."""
+        if not self.path_action:
+            raise ValueError("set_path_agree needs path actions (observer.action or action = 'path')")
+        if self.observer is None:
+            before, self.path_agree = self.path_agree, float(agree)
+            return before
+        before = self.observer.config.path_agree
+        self.observer.config = dataclasses.replace(self.observer.config, path_agree=float(agree))
+        return before
 
     # -- seeding and resets ----------------------------------------------------------------------------
     def seed(self, seed: int | None = None) -> Sequence[int | None]:
@@ -220,6 +251,11 @@ class SwarmVecEnv(SharedSlotsVecEnv):
             if not np.all(np.isfinite(u) & (np.abs(u) <= bound)):
                 raise ValueError(f"actions must be finite and within +-{bound:g}")
             u = self.observer.to_world(sim, u)
+        elif self.action == "path":
+            bound = cfg.u_max * (1 + 1e-6)
+            if not np.all(np.isfinite(u) & (np.abs(u) <= bound)):
+                raise ValueError(f"actions must be finite and within +-{bound:g}")
+            u = direction_residual(sim, u, self.path_agree)
         # SB3 clips to the action space before stepping; anything else out of bounds is the caller's bug.
         bad = ~np.all(np.isfinite(u) & (np.abs(u) <= cfg.u_max * (1 + 1e-6)), axis=-1)
         if np.any(bad):

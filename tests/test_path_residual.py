@@ -491,6 +491,7 @@ def test_dagger_on_world_directions_fits_unit_labels_and_rolls_out_by_its_own_co
         return step()
 
     env.step_wait = spy
+
     def start_cosines() -> np.ndarray:
         """The student's cosine to the teacher's label at the start states of the rollouts' first layouts."""
         env.seed(0)  # as imitate seeds the env

@@ -246,16 +246,14 @@ class SwarmVecEnv(SharedSlotsVecEnv):
         sim, cfg = self.sim, self.config
         u = self._actions
         self._actions = None
-        if self.observer is not None:
+        if self.observer is not None or self.action == "path":  # actions that are not yet the world's residuals
             bound = float(self.action_space.high[0]) * (1 + 1e-6)
             if not np.all(np.isfinite(u) & (np.abs(u) <= bound)):
                 raise ValueError(f"actions must be finite and within +-{bound:g}")
-            u = self.observer.to_world(sim, u)
-        elif self.action == "path":
-            bound = cfg.u_max * (1 + 1e-6)
-            if not np.all(np.isfinite(u) & (np.abs(u) <= bound)):
-                raise ValueError(f"actions must be finite and within +-{bound:g}")
-            u = direction_residual(sim, u, self.path_agree)
+            if self.observer is not None:
+                u = self.observer.to_world(sim, u)
+            else:
+                u = direction_residual(sim, u, self.path_agree)
         # SB3 clips to the action space before stepping; anything else out of bounds is the caller's bug.
         bad = ~np.all(np.isfinite(u) & (np.abs(u) <= cfg.u_max * (1 + 1e-6)), axis=-1)
         if np.any(bad):

@@ -177,7 +177,7 @@ def test_a_saved_path_model_acts_by_another_agree_cosine_on_request():
     assert always.actor.config.path_agree == 1.0 and always.actor.config.action == "path"
     both = load(f"{model}#path_agree=1#blank=history")
     assert both.actor.config.path_agree == 1.0 and both.actor.blank == ("history",)
-    for spec, message in ((f"{model}#path_agree=2", r"#path_agree= must be a cosine in \[-1, 1\], got 2.0"),
+    for spec, message in ((f"{model}#path_agree=2", r"observer.path_agree must be a cosine in \[-1, 1\], got 2.0"),
                           (f"{model}#path_agree=x", "#path_agree= must be a number, got 'x'"),
                           (f"{model}#agree=1", "unknown model option"),
                           (f"{model}#path_agree=1#path_agree=0", "given twice"),
@@ -228,7 +228,7 @@ def test_rollouts_by_the_teachers_rule_train_its_weights_for_a_model_that_acts_b
         message = f"imitation.rollout_path_agree must be a cosine in \\[-1, 1\\], got {bad!r}"
         with pytest.raises(ValueError, match=message):
             ImitationSection(teacher="shortest", rollout_path_agree=bad)
-    with pytest.raises(ValueError, match="rollout_path_agree sets the path rule: it needs path actions"):
+    with pytest.raises(ValueError, match="rollout_path_agree sets the path rule: it needs the observer's action"):
         _imitated_weights(ObserverConfig(n_rays=8, ray_range=6.0), loss="mse", rollout_path_agree=AGREE)
 
 

@@ -280,12 +280,13 @@ def imitate(model: Any, venv: Any, cfg: ImitationSection, seed: int) -> list[dic
     path_action = all(env.path_action for env in envs)
     if cfg.loss == "mode" and not path_action:
         raise ValueError(
-            "imitation.loss = 'mode' fits directions: it needs path actions (observer.action or env.action)"
+            "imitation.loss = 'mode' fits directions: it needs the observer's action = 'path' or env.action = 'path'"
         )
     rollout_rule = cfg.rollout_path_agree is not None
     if rollout_rule and not path_action:
         raise ValueError(
-            "imitation.rollout_path_agree sets the path rule: it needs path actions (observer.action or env.action)"
+            "imitation.rollout_path_agree sets the path rule: it needs the observer's action = 'path' or env.action = "
+            "'path'"
         )
     saved_rules: list[tuple[SwarmVecEnv, float]] = []  # (env, its own cosine) while the rollouts use another
     fresh = fresh_columns(envs) if cfg.fresh_start > 0 else None

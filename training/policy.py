@@ -115,11 +115,11 @@ class TrainedPolicy:
     def reset(self, env: Any, seed: int | None) -> None:
         """Take the action bound of ``env`` (a ``SwarmEnv``) and check its observation layout matches."""
         cfg = env.config
+        # Policies that act on the env's simulator (the observer's features, the path rule) find their rows here.
+        self._env, self._rows = env, {a: i for i, a in enumerate(env.possible_agents)}
         if self.actor is not None:
             if cfg.dim != 2:
                 raise ValueError(f"policy {self.name!r} is 2-D only; scenario {cfg.name!r} is {cfg.dim}-D")
-            self._env = env
-            self._rows = {a: i for i, a in enumerate(env.possible_agents)}
             self.actor.reset_sim(env.sim)
             self.u_max = float(cfg.u_max)
             return
@@ -152,10 +152,14 @@ class TrainedPolicy:
             return {}
         names = list(observations)
         if self.actor is not None:
-            u = self.actor.act_sim(self._env.sim)[0].astype(np.float32)
-            return {a: u[self._rows[a]] for a in names}
+            return self._env_rows(self.actor.act_sim(self._env.sim), names)
         u = self.act_batch(np.stack([observations[a] for a in names]))
         return {a: u[k] for k, a in enumerate(names)}
+
+    def _env_rows(self, u: NDArray[np.float64], names: list[str]) -> Obs:
+        """The actions ``(dim,)`` float32 of the agents ``names`` from residuals ``(1, N, dim)`` of the env's world."""
+        u = u[0].astype(np.float32)
+        return {a: u[self._rows[a]] for a in names}
 
 
 class PathPolicy(TrainedPolicy):
@@ -167,11 +171,6 @@ class PathPolicy(TrainedPolicy):
         super().__init__(model, name)
         require_cosine("path_agree", agree)
         self.agree = float(agree)
-
-    def reset(self, env: Any, seed: int | None) -> None:
-        super().reset(env, seed)
-        self._env = env
-        self._rows = {a: i for i, a in enumerate(env.possible_agents)}
 
     def reset_sim(self, sim: Any) -> None:
         """Check that the model reads the rows of ``sim`` (after its reset)."""
@@ -187,10 +186,7 @@ class PathPolicy(TrainedPolicy):
         raise ValueError(f"policy {self.name!r} outputs directions of travel: it acts on the simulator (act_sim)")
 
     def act(self, observations: Obs) -> Obs:
-        if not observations:
-            return {}
-        u = self.act_sim(self._env.sim)[0].astype(np.float32)
-        return {a: u[self._rows[a]] for a in observations}
+        return self._env_rows(self.act_sim(self._env.sim), list(observations)) if observations else {}
 
 
 class ObserverPolicy(TrainedPolicy):
@@ -275,12 +271,12 @@ def load(path: str | os.PathLike[str]) -> TrainedPolicy:
 
 
 def _agree_option(settings: dict[str, str], default: float) -> float:
-    """The ``#path_agree=`` option of a model path as a cosine (``default`` without one)."""
+    """The ``#path_agree=`` option of a model path as a number (``default`` without one); the policy or the observer
+    settings it goes to check that it is a cosine."""
     if "path_agree" not in settings:
         return float(default)
     try:
         agree = float(settings["path_agree"])
     except ValueError:
         raise ValueError(f"#path_agree= must be a number, got {settings['path_agree']!r}") from None
-    require_cosine("#path_agree=", agree)
     return agree

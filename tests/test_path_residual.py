@@ -511,6 +511,40 @@ def test_dagger_on_world_directions_fits_unit_labels_and_rolls_out_by_its_own_co
     assert after.mean() > 0.7 and np.all(after > before), (before, after)  # every start turned toward its label
 
 
+def test_dagger_with_a_crop_plans_the_teachers_maps_on_windows_and_labels_as_without(monkeypatch):
+    """``imitation.crop`` reaches the teacher: its maps are planned on each world's window, and the labels of the
+    rollouts, the fitted weights with them, are those of the whole grid."""
+    import torch as th
+    from stable_baselines3 import PPO
+
+    from training import geodesic
+    from training.imitation import ImitationSection, imitate
+
+    windows: list[int] = []
+    window = geodesic.GeodesicMaps._window
+
+    def spy(self, layout, points):
+        found = window(self, layout, points)
+        windows.append(self.grid.size if found is None else found[0].size)
+        return found
+
+    monkeypatch.setattr(geodesic.GeodesicMaps, "_window", spy)
+    weights = []
+    for crop in (0.0, 1.5):
+        th.manual_seed(0)
+        env = _world_env("cup3d", n_worlds=3)
+        model = PPO("MlpPolicy", env, policy_kwargs={"net_arch": [16]}, seed=0, device="cpu")
+        section = ImitationSection(teacher="shortest", iterations=2, steps_per_iteration=30, epochs=2,
+                                   batch_size=128, value_rounds=0, loss="mode", replan_every=0, crop=crop)  # fmt: skip
+        windows.clear()
+        imitate(model, env, section, seed=0)
+        cells = np.asarray(windows)
+        whole = geodesic.Grid.over(env.sim.low, env.sim.high, 0.25).size
+        assert cells.size >= 3 and (np.all(cells == whole) if crop == 0 else np.all(cells < 0.5 * whole)), cells
+        weights.append(th.cat([p.detach().flatten() for p in model.policy.parameters()]))
+    assert th.equal(weights[0], weights[1])
+
+
 def test_the_3d_path_config_builds_path_envs_and_saves_the_action_with_the_model():
     """``training/configs/mix3d_path.toml``: every component env acts by directions, and the spec the trainer saves
     carries the action and its cosine, so a loaded model acts by the rule it was trained with."""

@@ -109,6 +109,107 @@ def test_point_goal_maps_round_parked_discs_rebuild_only_the_agents_asked():
     assert maps.distance(at)[0, 0] == pytest.approx(before[0], abs=1e-9)
 
 
+@pytest.mark.parametrize("shape", [(7, 5), (1, 4), (4, 3, 5), (1, 1, 2)])
+def test_grid_graph_joins_each_cell_to_its_neighbours_in_csr_order(shape):
+    grid = geodesic.Grid(np.zeros(len(shape)), 0.5, shape)
+    graph = geodesic._GridGraph(grid)
+    centres = graph.centres
+    gap = np.abs(centres[:, None, :] - centres[None, :, :])
+    near = (np.max(gap, axis=-1) <= 0.5 + 1e-9) & (np.max(gap, axis=-1) > 0)
+    src, dst = np.nonzero(near)  # every neighbour pair, rows in order and each row's columns in order
+    np.testing.assert_array_equal(graph.src, src)
+    np.testing.assert_array_equal(graph.dst, dst)
+    np.testing.assert_allclose(graph.length, np.linalg.norm(centres[src] - centres[dst], axis=-1), rtol=1e-12)
+    np.testing.assert_array_equal(graph.indptr, np.searchsorted(src, np.arange(grid.size + 1)))
+
+
+@pytest.mark.parametrize("half", [None, np.array([2.0, 1.0])])  # an area of 128 cells outgrows the kept buffer
+def test_distances_equal_dijkstra_on_the_plain_graph_bit_for_bit(half):
+    """``_GridGraph.distances`` (kept buffers, weights given once per layout) is scipy's Dijkstra on the graph built
+    afresh: the grid's edges, huge where they touch a blocked cell, and a virtual source joined to the goal."""
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import dijkstra
+
+    grid = geodesic.Grid.over(np.zeros(2), np.full(2, 10.0), 0.25)
+    graph = geodesic._GridGraph(grid)
+    blocked = geodesic.blocked_cells(grid, _box((5.0, 5.0), (0.3, 3.0)), inflate=0.2)
+    weight = graph.edge_weights(blocked)
+    for goal in (np.array([8.0, 5.1]), np.array([2.2, 7.7]), np.array([5.0, 5.0])):  # the last inside the wall
+        got = graph.distances(blocked, goal, half, weight=weight)
+        free = ~blocked.reshape(-1)
+        if half is not None:
+            join = np.flatnonzero(np.all(np.abs(graph.centres - goal) <= half, axis=-1) & free)
+            near = np.zeros(join.size)
+        if half is None or join.size == 0:
+            near_all = np.linalg.norm(graph.centres - goal, axis=-1)
+            join = np.flatnonzero((near_all <= 1.5 * grid.cell * np.sqrt(2)) & free)
+            join = join if join.size else np.array([int(np.argmin(near_all))])
+            near = near_all[join]
+        n = grid.size + 1
+        edges = np.where(free[graph.src] & free[graph.dst], graph.length, 1e9)
+        plain = csr_matrix(
+            (
+                np.concatenate([edges, np.maximum(near, 1e-9)]),
+                np.concatenate([graph.dst, join]),
+                np.concatenate([graph.indptr, [graph.indptr[-1] + join.size]]),
+            ),
+            shape=(n, n),
+        )
+        np.testing.assert_array_equal(got, dijkstra(plain, directed=True, indices=grid.size)[: grid.size])
+
+
+@pytest.mark.parametrize("family", ["cup3d", "swarm3d", "clutter3d"])
+def test_cropped_maps_equal_the_whole_grids_inside_their_box_and_bound_it_outside(family):
+    """A world planned on the box round its obstacles, agents and goals (``crop``) gets the whole grid's values
+    on every cell of the box (no shortest path leaves it) and, outside, finite values no shorter than the straight
+    line; the teacher's directions at the agents are the same."""
+    cfg, sampler = families.make_family(family)
+    env = SwarmVecEnv(cfg, 2, sampler=sampler, progress="euclidean")
+    env.seed(3)
+    env.reset()
+    sim = env.sim
+    low, high = np.asarray(cfg.domain_low, float), np.asarray(cfg.domain_high, float)
+    whole = geodesic.GeodesicMaps(low, high, 0.25, 0.55, sim.B, sim.N)
+    cropped = geodesic.GeodesicMaps(low, high, 0.25, 0.55, sim.B, sim.N, crop=1.5)
+    whole.update(np.arange(sim.B), sim.obstacles, sim.goal)
+    cropped.update(np.arange(sim.B), sim.obstacles, sim.goal, starts=sim.pos)
+    for w in range(sim.B):
+        layout = geodesic.world_layout(sim.obstacles, w)
+        window = cropped._window(layout, np.concatenate([sim.goal[w], sim.pos[w]]))
+        first, count = window[2], window[3]
+        assert window[0].size < 0.6 * whole.grid.size  # a fraction of the cube is planned
+        box = (slice(None), *(slice(int(a), int(a + n)) for a, n in zip(first, count, strict=True)))
+        np.testing.assert_allclose(cropped.maps[w][box], whole.maps[w][box], rtol=1e-12, atol=1e-9)
+        # Outside: the nearest box cell's value plus the way to it, never shorter than the straight line.
+        centres = whole.grid.centres().reshape(*whole.grid.shape, sim.dim)
+        straight = np.linalg.norm(centres[None] - sim.goal[w][:, None, None, None, :], axis=-1)
+        assert np.all(np.isfinite(cropped.maps[w])) and np.all(cropped.maps[w] >= straight - 1e-9)
+    from training.shortest_path import ShortestPathFollower
+
+    directions = []
+    for crop in (0.0, 1.5):
+        follower = ShortestPathFollower(margin=0.4, replan_every=0, crop=crop)
+        follower.reset_sim(sim)
+        directions.append(follower.direction(sim))
+    np.testing.assert_allclose(directions[1], directions[0], atol=1e-9)
+
+
+def test_a_crop_is_refused_where_it_cannot_apply():
+    with pytest.raises(ValueError, match="geodesic crop"):
+        geodesic.GeodesicMaps(np.zeros(2), np.full(2, 10.0), 0.25, 0.1, 1, 1, crop=-1.0)
+    with pytest.raises(ValueError, match="imitation.crop"):
+        from training.imitation import ImitationSection
+
+        ImitationSection(teacher="shortest", crop=-0.5)
+    from training.fastest_path import FastestPathFollower
+
+    cfg, sampler = families.make_family("cup")
+    env = SwarmVecEnv(cfg, 1, sampler=sampler, progress="euclidean")
+    env.reset()
+    with pytest.raises(ValueError, match="fastest-path follower plans on the whole grid: crop must be 0, got 1.0"):
+        FastestPathFollower(crop=1.0).reset_sim(env.sim)
+
+
 def test_interpolation_is_exact_on_a_linear_map():
     grid = geodesic.Grid.over(np.zeros(2), np.array([4.0, 3.0]), 0.5)
     c = grid.centres().reshape(*grid.shape, 2)

@@ -98,6 +98,8 @@ class FastestPathFollower(ShortestPathFollower):
     def _make_maps(self, sim: Any, low: Array, high: Array, cell: float) -> GeodesicMaps:
         if sim.dim != 2:
             raise ValueError(f"the fastest-path follower is 2-D only; scenario {sim.config.name!r} is {sim.dim}-D")
+        if self.crop:
+            raise ValueError(f"the fastest-path follower plans on the whole grid: crop must be 0, got {self.crop!r}")
         angles = 2 * np.pi * np.arange(DIRECTIONS) / DIRECTIONS
         self._directions = np.stack([np.cos(angles), np.sin(angles)], axis=-1)
         return TimeMaps(sim, low, high, cell, sim.config.agent_radius + self.margin)

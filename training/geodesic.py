@@ -9,7 +9,9 @@ within ``inflate + cell / 2`` of an obstacle (the agent's radius, plus half a ce
 than a cell cannot leak through a diagonal move). Dijkstra on the 8-connected (2-D) or 26-connected (3-D)
 grid runs from a virtual source joined to the free cells around the goal by their exact distances; a
 blocked cell takes its nearest free cell's value plus the distance to it, so the map is finite wherever
-an agent can be. Points are looked up by (bi/tri)linear interpolation of the cell-centre values.
+an agent can be. Points are looked up by (bi/tri)linear interpolation of the cell-centre values. A world can be
+planned on the part of the grid round its obstacles, agents and goals (``GeodesicMaps``'s ``crop``): exact there,
+and extended outside by the nearest planned value plus the straight way to it.
 """
 
 from __future__ import annotations
@@ -72,33 +74,52 @@ class _GridGraph:
     def __init__(self, grid: Grid) -> None:
         self.grid = grid
         shape = np.asarray(grid.shape)
-        index = np.arange(grid.size).reshape(grid.shape)
-        coords = np.stack(np.unravel_index(np.arange(grid.size), grid.shape), axis=-1)
-        src, dst, length = [], [], []
-        for step in itertools.product((-1, 0, 1), repeat=grid.dim):
-            if not any(step):
-                continue
-            other = coords + np.asarray(step)
-            ok = np.all((other >= 0) & (other < shape), axis=-1)
-            src.append(index.reshape(-1)[ok])
-            dst.append(np.ravel_multi_index(tuple(other[ok].T), grid.shape))
-            length.append(np.full(int(ok.sum()), grid.cell * np.sqrt(np.count_nonzero(step))))
-        src_all, dst_all, len_all = np.concatenate(src), np.concatenate(dst), np.concatenate(length)
-        order = np.lexsort((dst_all, src_all))
-        self.src, self.dst, self.length = src_all[order], dst_all[order], len_all[order]
+        strides = np.asarray([int(np.prod(shape[k + 1 :])) for k in range(grid.dim)], np.int64)
+        steps = np.asarray([s for s in itertools.product((-1, 0, 1), repeat=grid.dim) if any(s)])
+        # A step stays on the grid where it does along every axis: an outer product of one mask per axis.
+        along = [{-1: np.arange(n) > 0, 0: np.ones(n, bool), 1: np.arange(n) < n - 1} for n in grid.shape]
+        inside = np.empty((grid.size, len(steps)), bool)
+        for j, step in enumerate(steps):
+            ok = along[0][int(step[0])]
+            for k in range(1, grid.dim):
+                ok = np.logical_and.outer(ok, along[k][int(step[k])])
+            inside[:, j] = ok.reshape(-1)
+        # The steps in this order have increasing index offsets, so each cell's edges come out sorted by dst:
+        # the CSR order without a sort.
+        src, which = np.nonzero(inside)
+        self.src, self.dst = src, src + (steps @ strides)[which]
+        self.length = (grid.cell * np.sqrt(np.count_nonzero(steps, axis=-1)))[which]
         self.indptr = np.searchsorted(self.src, np.arange(grid.size + 1)).astype(np.int64)
         self.centres = grid.centres()
+        # The graph Dijkstra reads, with one more row for a virtual source: its buffers are kept (scipy's csgraph
+        # takes 32-bit indices; a copy per map of every edge was a third of a 3-D map's time).
+        edges = self.src.size
+        index = np.int32 if edges + grid.size < np.iinfo(np.int32).max - 2**16 else np.int64
+        self._indptr = np.append(self.indptr, edges).astype(index)
+        self._indices = np.append(self.dst, np.zeros(64, np.int64)).astype(index)
+        self._data = np.zeros(edges + 64)
+
+    def edge_weights(self, blocked: NDArray[np.bool_], cost: Array | None = None) -> Array:
+        """Each edge's weight ``(edges,)``: its length (or ``cost``), huge where it touches a ``blocked`` cell."""
+        free = ~blocked.reshape(-1)
+        return np.where(free[self.src] & free[self.dst], self.length if cost is None else cost, _BLOCKED_WEIGHT)
 
     def distances(
-        self, blocked: NDArray[np.bool_], goal: Array, half: Array | None = None, cost: Array | None = None
+        self,
+        blocked: NDArray[np.bool_],
+        goal: Array,
+        half: Array | None = None,
+        cost: Array | None = None,
+        weight: Array | None = None,
     ) -> Array:
         """Geodesic distance ``(size,)`` from ``goal`` ``(dim,)`` to every cell centre (blocked cells: huge); with
         ``half`` ``(dim,)``, from the box ``goal +- half`` (a target area: every free cell inside is a source).
         ``cost`` ``(edges,)``: each edge's weight in the order of ``src``/``dst`` instead of its length (the time
-        to travel it from ``dst`` to ``src``: a time-to-goal map; the join to the goal stays a length)."""
+        to travel it from ``dst`` to ``src``: a time-to-goal map; the join to the goal stays a length).
+        ``weight``: ``edge_weights(blocked, cost)`` when the caller has it (one layout, many goals)."""
         grid = self.grid
         free = ~blocked.reshape(-1)
-        weight = np.where(free[self.src] & free[self.dst], self.length if cost is None else cost, _BLOCKED_WEIGHT)
+        weight = self.edge_weights(blocked, cost) if weight is None else weight
         join = np.zeros(0, np.int64)
         if half is not None:
             inside = np.all(np.abs(self.centres - goal) <= half, axis=-1) & free
@@ -113,11 +134,15 @@ class _GridGraph:
             if join.size == 0:  # goal deep in a blocked region (closer than the inflation): join its own cell
                 join = np.array([int(np.argmin(np.linalg.norm(self.centres - goal, axis=-1)))])
             near = np.linalg.norm(self.centres[join] - goal, axis=-1)
-        n = grid.size + 1
-        indptr = np.concatenate([self.indptr, [self.indptr[-1] + join.size]])
-        indices = np.concatenate([self.dst, join])
-        data = np.concatenate([weight, np.maximum(near, 1e-9)])
-        graph = csr_matrix((data, indices, indptr), shape=(n, n))
+        edges, n = self.src.size, grid.size + 1
+        if self._data.size < edges + join.size:
+            self._indices = np.append(self._indices[:edges], np.zeros(join.size, self._indices.dtype))
+            self._data = np.zeros(edges + join.size)
+        self._data[:edges] = weight
+        self._data[edges : edges + join.size] = np.maximum(near, 1e-9)
+        self._indices[edges : edges + join.size] = join
+        self._indptr[-1] = edges + join.size
+        graph = csr_matrix((self._data[: edges + join.size], self._indices[: edges + join.size], self._indptr), (n, n))
         return dijkstra(graph, directed=True, indices=grid.size)[: grid.size]
 
 
@@ -136,6 +161,20 @@ def bounding_spheres(obstacles: Obstacles) -> tuple[Array, Array]:
         ]
     )
     return centres, radii
+
+
+def layout_bounds(obstacles: Obstacles) -> tuple[Array, Array]:
+    """The corners ``(dim,)``, ``(dim,)`` of the axis-aligned box round one unbatched layout's obstacles (an
+    empty layout: +inf, -inf)."""
+    box_reach = np.einsum("mij,mj->mi", np.abs(obstacles.box_rot), obstacles.box_half)
+    poly = obstacles.poly_vertices.reshape(-1, obstacles.poly_vertices.shape[-1])
+    lows = [obstacles.sphere_center - obstacles.sphere_radius[:, None], obstacles.box_center - box_reach]
+    highs = [obstacles.sphere_center + obstacles.sphere_radius[:, None], obstacles.box_center + box_reach]
+    if obstacles.dim == 2:
+        lows, highs = lows + [poly], highs + [poly]
+    dim = obstacles.dim
+    return (np.min(np.concatenate(lows), axis=0, initial=np.inf) * np.ones(dim),
+            np.max(np.concatenate(highs), axis=0, initial=-np.inf) * np.ones(dim))  # fmt: skip
 
 
 def blocked_cells(grid: Grid, obstacles: Obstacles, inflate: float, centres: Array | None = None) -> NDArray[np.bool_]:
@@ -162,12 +201,13 @@ def distance_map(
     graph: _GridGraph | None = None,
     half: Array | None = None,
     cost: Array | None = None,
+    weight: Array | None = None,
 ) -> Array:
     """Geodesic distance ``grid.shape`` from ``goal`` (or the box ``goal +- half``) to every cell centre, finite
-    everywhere (see module doc); with ``cost``, the edges' own weights (``_GridGraph.distances``)."""
+    everywhere (see module doc); with ``cost``, the edges' own weights, and ``weight`` as ``_GridGraph.distances``."""
     graph = graph or _GridGraph(grid)
     box = None if half is None else np.asarray(half, float)
-    dist = graph.distances(blocked, np.asarray(goal, float), box, cost).reshape(grid.shape)
+    dist = graph.distances(blocked, np.asarray(goal, float), box, cost, weight).reshape(grid.shape)
     reach = (~blocked) & (dist < _UNREACHABLE)
     if not reach.any():
         raise ValueError(f"goal {tuple(goal)} is not reachable from any free cell of the grid")
@@ -214,12 +254,20 @@ class GeodesicMaps:
         cell: grid cell side, m.
         inflate: obstacle inflation, m (the agent radius).
         n_worlds, n_agents: B and N.
+        crop: 0 plans on the whole grid. Above 0, each world is planned on the grid's cells within ``crop`` m of
+            the box round its obstacles, goals and the ``starts`` given to ``update`` (a 3-D world fills a
+            fraction of its cube), and a cell outside takes the nearest planned cell's value plus the distance
+            to it. Exact inside wherever no shortest path leaves the box.
     """
 
-    def __init__(self, low: Array, high: Array, cell: float, inflate: float, n_worlds: int, n_agents: int) -> None:
+    def __init__(
+        self, low: Array, high: Array, cell: float, inflate: float, n_worlds: int, n_agents: int, crop: float = 0.0
+    ) -> None:
         require_positive("geodesic inflate", inflate, allow_zero=True)
+        require_positive("geodesic crop", crop, allow_zero=True)
         self.grid = Grid.over(low, high, cell)
         self.inflate = float(inflate)
+        self.crop = float(crop)
         self._graph = _GridGraph(self.grid)
         self.maps = np.zeros((n_worlds, n_agents, *self.grid.shape))
 
@@ -233,6 +281,7 @@ class GeodesicMaps:
         disc_radius: float = 0.0,
         agents: Sequence[NDArray[np.bool_]] | None = None,
         disc_inflate: float | None = None,
+        starts: Array | None = None,
     ) -> None:
         """Recompute the maps of ``worlds`` from batched ``obstacles`` and goals ``(B, N, dim)``.
 
@@ -241,36 +290,93 @@ class GeodesicMaps:
         adds round obstacles of radius ``disc_radius`` (parked agents), inflated by ``disc_inflate`` (default:
         as the obstacles); a map whose goal they cut off (an area they cover, a goal within their clearance) is
         planned without them. With point goals, ``agents`` (an ``(N,)`` mask per world of ``worlds``) limits the
-        rebuild to those agents' maps."""
+        rebuild to those agents' maps. ``starts`` ``(B, N, dim)``: the agents' positions, which a cropped
+        world's box covers."""
         for j, w in enumerate(np.asarray(worlds, dtype=np.intp)):
-            blocked = blocked_cells(self.grid, world_layout(obstacles, int(w)), self.inflate, self._graph.centres)
+            layout = world_layout(obstacles, int(w))
+            points = [goals[w]] + ([] if starts is None else [starts[w]])
+            if half is not None:
+                points += [goals[w] - half[w], goals[w] + half[w]]
+            window = self._window(layout, np.concatenate(points))
+            grid, graph = (self.grid, self._graph) if window is None else window[:2]
+            blocked = blocked_cells(grid, layout, self.inflate, graph.centres)
             parked = None
             if discs is not None and len(discs[j]):
-                gap = np.min(np.linalg.norm(self._graph.centres[:, None, :] - discs[j][None], axis=-1), axis=-1)
+                gap = np.min(np.linalg.norm(graph.centres[:, None, :] - discs[j][None], axis=-1), axis=-1)
                 grow = self.inflate if disc_inflate is None else disc_inflate
-                parked = blocked | (gap < disc_radius + grow + 0.5 * self.grid.cell).reshape(blocked.shape)
+                parked = blocked | (gap < disc_radius + grow + 0.5 * grid.cell).reshape(blocked.shape)
+            weights: dict[str, Array] = {}  # one layout's edge weights, for all of its goals
             if half is not None:
-                self.maps[w] = self._map(int(w), blocked, parked, goals[w, 0], half[w])[None]
+                area = self._map(int(w), blocked, parked, goals[w, 0], half[w], graph, weights)
+                self.maps[w] = self._spread(area, window)[None]
                 continue
             # Agents sharing a goal (a crowd on one point, a target area's centre) share one map.
             rebuild = np.ones(goals.shape[1], bool) if agents is None else np.asarray(agents[j], bool)
             if not rebuild.any():
                 continue
             unique, inverse = np.unique(goals[w][rebuild], axis=0, return_inverse=True)
-            maps = np.stack([self._map(int(w), blocked, parked, g, None) for g in unique])
+            maps = np.stack(
+                [self._spread(self._map(int(w), blocked, parked, g, None, graph, weights), window) for g in unique]
+            )
             self.maps[w, rebuild] = maps[np.asarray(inverse).reshape(-1)]
 
+    def _window(self, layout: Obstacles, points: Array) -> tuple[Grid, _GridGraph, Array, Array] | None:
+        """The cropped grid of one world (its graph, first cell index and cell count per axis) round its
+        obstacles and ``points`` ``(K, dim)``; None without a crop or where it would be the whole grid."""
+        if self.crop == 0:
+            return None
+        grid = self.grid
+        lo, hi = layout_bounds(layout)
+        lo = np.minimum(lo, np.min(points, axis=0)) - self.crop
+        hi = np.maximum(hi, np.max(points, axis=0)) + self.crop
+        first = np.clip(np.floor((lo - grid.low) / grid.cell).astype(np.int64), 0, np.asarray(grid.shape) - 1)
+        count = np.maximum(np.minimum(np.ceil((hi - grid.low) / grid.cell).astype(np.int64), grid.shape) - first, 1)
+        if np.array_equal(count, grid.shape):
+            return None
+        window = Grid(grid.low + first * grid.cell, grid.cell, tuple(int(n) for n in count))
+        return window, _GridGraph(window), first, count
+
+    def _spread(self, values: Array, window: tuple[Grid, _GridGraph, Array, Array] | None) -> Array:
+        """A map ``values`` on a cropped world's window, spread to the whole grid: each cell outside the window takes
+        its nearest window cell's value plus the distance to it."""
+        if window is None:
+            return values
+        first, count = window[2], window[3]
+        near = [np.clip(np.arange(n), first[k], first[k] + count[k] - 1) for k, n in enumerate(self.grid.shape)]
+        gaps = np.meshgrid(*[(np.arange(n) - near[k]) * self.grid.cell for k, n in enumerate(self.grid.shape)],
+                           indexing="ij")  # fmt: skip
+        return values[np.ix_(*[a - first[k] for k, a in enumerate(near)])] + np.sqrt(sum(g * g for g in gaps))
+
     def _map(
-        self, w: int, blocked: NDArray[np.bool_], parked: NDArray[np.bool_] | None, goal: Array, half: Array | None
+        self,
+        w: int,
+        blocked: NDArray[np.bool_],
+        parked: NDArray[np.bool_] | None,
+        goal: Array,
+        half: Array | None,
+        graph: _GridGraph | None = None,
+        weights: dict[str, Array] | None = None,
     ) -> Array:
-        """World ``w``'s map to ``goal`` round the obstacles and, where the goal stays reachable, the parked discs."""
+        """World ``w``'s map to ``goal`` round the obstacles and, where the goal stays reachable, the parked discs,
+        on ``graph``'s grid (default: the whole grid). ``weights`` keeps the edge weights of the world's layout
+        for its other goals."""
+        graph = graph or self._graph
         cost = self._edge_cost(w, goal)
+        weights = {} if weights is None else weights
+
+        def weight(key: str, cells: NDArray[np.bool_]) -> Array:
+            if cost is not None:  # a goal's own edge costs: nothing to share
+                return graph.edge_weights(cells, cost)
+            if key not in weights:
+                weights[key] = graph.edge_weights(cells)
+            return weights[key]
+
         if parked is not None:
             try:
-                return distance_map(self.grid, parked, goal, self._graph, half, cost)
+                return distance_map(graph.grid, parked, goal, graph, half, cost, weight("parked", parked))
             except ValueError:  # the parked agents cover the area or enclose the goal: plan through them
                 pass
-        return distance_map(self.grid, blocked, goal, self._graph, half, cost)
+        return distance_map(graph.grid, blocked, goal, graph, half, cost, weight("blocked", blocked))
 
     def _edge_cost(self, w: int, goal: Array) -> Array | None:
         """The edges' weights of world ``w``'s map to ``goal`` (None: their lengths)."""

@@ -69,6 +69,10 @@ class ImitationSection:
     #: The teacher's replanning round agents parked at their point goals (``ShortestPathFollower``): at most
     #: every this many steps; 0: never (the second version's teacher, which the shipped model learned from).
     replan_every: int = 10
+    #: The teacher plans each world on the box round its obstacles, goals and agents grown by this many m, not on
+    #: the whole domain (``training.geodesic.GeodesicMaps``); 0: the whole domain. A 3-D world fills a fraction of
+    #: its cube, and its maps were most of a 3-D DAgger's time.
+    crop: float = 0.0
     #: Rounds of fitting PPO's value net to the imitated policy's returns afterwards (``steps_per_iteration``
     #: steps each), so that PPO's first advantages are not those of a random critic; 0: none.
     value_rounds: int = 2
@@ -166,6 +170,7 @@ class ImitationSection:
             require_cosine("imitation.rollout_path_agree", self.rollout_path_agree)
             object.__setattr__(self, "rollout_path_agree", float(self.rollout_path_agree))
         require_int("imitation.replan_every", self.replan_every, minimum=0)
+        require_positive("imitation.crop", self.crop, allow_zero=True)
         require_positive("imitation.action_noise", self.action_noise, allow_zero=True)
         for name in ("shortfall_weight", "stall_weight", "start_weight"):
             value = getattr(self, name)
@@ -193,9 +198,11 @@ class Teacher:
     """The path follower (``kind``: one of ``TEACHERS``) of every world of one ``SwarmVecEnv``, its maps kept
     current at resets."""
 
-    def __init__(self, env: SwarmVecEnv, margin: float, replan_every: int = 10, kind: str = "shortest") -> None:
+    def __init__(
+        self, env: SwarmVecEnv, margin: float, replan_every: int = 10, kind: str = "shortest", crop: float = 0.0
+    ) -> None:
         self.env = env
-        self.follower = FOLLOWERS[kind](margin=margin, replan_every=replan_every)
+        self.follower = FOLLOWERS[kind](margin=margin, replan_every=replan_every, crop=crop)
         self.follower.reset_sim(env.sim)
         self.hook: Callable[[NDArray[np.intp]], None] = self._update
         env.reset_hooks.append(self.hook)
@@ -290,7 +297,7 @@ def imitate(model: Any, venv: Any, cfg: ImitationSection, seed: int) -> list[dic
         )
     saved_rules: list[tuple[SwarmVecEnv, float]] = []  # (env, its own cosine) while the rollouts use another
     fresh = fresh_columns(envs) if cfg.fresh_start > 0 else None
-    teachers = [Teacher(env, cfg.margin, cfg.replan_every, cfg.teacher) for env in envs]
+    teachers = [Teacher(env, cfg.margin, cfg.replan_every, cfg.teacher, cfg.crop) for env in envs]
     params = [*policy.features_extractor.parameters(), *policy.mlp_extractor.policy_net.parameters()]
     params += list(policy.action_net.parameters())
     optim = th.optim.Adam(params, lr=cfg.learning_rate)

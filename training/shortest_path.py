@@ -59,6 +59,8 @@ class ShortestPathFollower:
             (1: always cancelled, the earlier rule).
         replan_every: with point goals, the fewest steps between two rebuilds of a world's maps round its
             newly parked agents (0: never, the first version's rule: parked agents are left to the field).
+        crop: 0 plans each world's maps on the whole domain; above 0, on the box round its obstacles, goals and
+            agents grown by this many m (``training.geodesic.GeodesicMaps``): fewer cells in a 3-D cube.
     """
 
     name = "shortest"
@@ -71,6 +73,7 @@ class ShortestPathFollower:
         cell_3d: float = 0.25,
         agree: float = AGREE,
         replan_every: int = 10,
+        crop: float = 0.0,
     ) -> None:
         require_positive("shortest-path cell", cell)
         require_cosine("shortest-path agree", agree)
@@ -80,6 +83,8 @@ class ShortestPathFollower:
         require_positive("shortest-path cell_3d", cell_3d)
         require_positive("shortest-path margin", margin, allow_zero=True)
         require_positive("shortest-path direct", direct)
+        require_positive("shortest-path crop", crop, allow_zero=True)
+        self.crop = float(crop)
         self.cell, self.margin, self.direct, self.cell_3d = float(cell), float(margin), float(direct), float(cell_3d)
         self._sim: Any = None
 
@@ -107,7 +112,7 @@ class ShortestPathFollower:
 
     def _make_maps(self, sim: Any, low: Array, high: Array, cell: float) -> GeodesicMaps:
         """The distance maps of every (world, agent) of ``sim`` on a grid of ``cell`` m over ``[low, high]``."""
-        return GeodesicMaps(low, high, cell, sim.config.agent_radius + self.margin, sim.B, sim.N)
+        return GeodesicMaps(low, high, cell, sim.config.agent_radius + self.margin, sim.B, sim.N, self.crop)
 
     def update_maps(self, sim: Any, worlds: NDArray[np.intp]) -> None:
         """Recompute the maps of ``worlds`` of ``sim`` (after they reset): to each agent's goal, or to the
@@ -123,9 +128,9 @@ class ShortestPathFollower:
         if cfg.target_area is None:
             moving = [~sim.arrived[w] for w in worlds]
             grow = cfg.agent_radius + _PARKED_MARGIN
-            self.maps.update(worlds, sim.obstacles, sim.goal, None, discs, cfg.agent_radius, moving, grow)
+            self.maps.update(worlds, sim.obstacles, sim.goal, None, discs, cfg.agent_radius, moving, grow, sim.pos)
             return
-        self.maps.update(worlds, sim.obstacles, sim.goal, sim.area_half, discs, cfg.agent_radius)
+        self.maps.update(worlds, sim.obstacles, sim.goal, sim.area_half, discs, cfg.agent_radius, starts=sim.pos)
 
     def act_sim(self, sim: Any) -> Array:
         """Residuals ``(B, N, dim)`` for every agent of ``sim``: the path rule (``training.path_residual``) on

@@ -525,7 +525,7 @@ def test_dagger_with_a_crop_plans_the_teachers_maps_on_windows_and_labels_as_wit
 
     def spy(self, layout, points):
         found = window(self, layout, points)
-        windows.append(self.grid.size if found is None else found[0].size)
+        windows.append(self.grid.size if found is None else found.grid.size)
         return found
 
     monkeypatch.setattr(geodesic.GeodesicMaps, "_window", spy)

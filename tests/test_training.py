@@ -3,6 +3,7 @@ and short runs of the training CLI (save, reload, same actions; --resume continu
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -176,8 +177,8 @@ def test_cropped_maps_equal_the_whole_grids_inside_their_box_and_bound_it_outsid
     for w in range(sim.B):
         layout = geodesic.world_layout(sim.obstacles, w)
         window = cropped._window(layout, np.concatenate([sim.goal[w], sim.pos[w]]))
-        first, count = window[2], window[3]
-        assert window[0].size < 0.6 * whole.grid.size  # a fraction of the cube is planned
+        first, count = window.first, window.count
+        assert window.grid.size < 0.6 * whole.grid.size  # a fraction of the cube is planned
         box = (slice(None), *(slice(int(a), int(a + n)) for a, n in zip(first, count, strict=True)))
         np.testing.assert_allclose(cropped.maps[w][box], whole.maps[w][box], rtol=1e-12, atol=1e-9)
         # Outside: the nearest box cell's value plus the way to it, never shorter than the straight line.
@@ -231,11 +232,15 @@ def test_interpolation_probes_each_map_at_many_points():
         np.testing.assert_array_equal(together[k], geodesic.interpolate(maps, grid, probes[k]))
 
 
-def test_bounding_spheres_enclose_the_obstacles():
+def test_layout_bounds_enclose_the_obstacles():
     obstacles = _box((5.0, 4.0), (0.2, 4.0))
-    centres, radii = geodesic.bounding_spheres(obstacles)
-    assert centres.shape == (1, 2) and radii[0] == pytest.approx(math.hypot(0.2, 4.0))
-    assert geodesic.bounding_spheres(Obstacles.empty(2))[0].shape == (0, 2)
+    lo, hi = geodesic.layout_bounds(obstacles)
+    np.testing.assert_allclose(lo, [4.8, 0.0])
+    np.testing.assert_allclose(hi, [5.2, 8.0])
+    turned = dataclasses.replace(obstacles, box_rot=np.array([[[0.0, -1.0], [1.0, 0.0]]]))  # a quarter turn
+    np.testing.assert_allclose(np.concatenate(geodesic.layout_bounds(turned)), [1.0, 3.8, 9.0, 4.2])
+    lo, hi = geodesic.layout_bounds(Obstacles.empty(2))
+    assert lo.shape == hi.shape == (2,) and np.all(lo == np.inf) and np.all(hi == -np.inf)
 
 
 # -- families ------------------------------------------------------------------------------------------

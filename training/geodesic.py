@@ -146,23 +146,6 @@ class _GridGraph:
         return dijkstra(graph, directed=True, indices=grid.size)[: grid.size]
 
 
-def bounding_spheres(obstacles: Obstacles) -> tuple[Array, Array]:
-    """A sphere ``(M, dim)`` centres, ``(M,)`` radii enclosing each obstacle of one unbatched layout."""
-    poly = obstacles.poly_vertices
-    dim = obstacles.sphere_center.shape[-1]
-    # Polygons are 2-D only; an empty polygon array keeps its 2-D shape in a 3-D layout.
-    poly_c = poly.mean(axis=-2) if len(poly) else np.zeros((0, dim))
-    centres = np.concatenate([obstacles.sphere_center, obstacles.box_center, poly_c], axis=0)
-    radii = np.concatenate(
-        [
-            obstacles.sphere_radius,
-            np.linalg.norm(obstacles.box_half, axis=-1),
-            np.max(np.linalg.norm(poly - poly_c[:, None, :], axis=-1), axis=-1) if len(poly) else np.zeros(0),
-        ]
-    )
-    return centres, radii
-
-
 def layout_bounds(obstacles: Obstacles) -> tuple[Array, Array]:
     """The corners ``(dim,)``, ``(dim,)`` of the axis-aligned box round one unbatched layout's obstacles (an
     empty layout: +inf, -inf)."""
@@ -184,9 +167,9 @@ def blocked_cells(grid: Grid, obstacles: Obstacles, inflate: float, centres: Arr
         return blocked.reshape(grid.shape)
     centres = grid.centres() if centres is None else centres
     margin = inflate + 0.5 * grid.cell
-    # Only cells inside some obstacle's bounding sphere (plus the margin) can be blocked: test just those.
-    bc, br = bounding_spheres(obstacles)
-    lo, hi = np.min(bc - br[:, None], axis=0) - margin, np.max(bc + br[:, None], axis=0) + margin
+    # Only cells inside the layout's box (plus the margin) can be blocked: test just those.
+    lo, hi = layout_bounds(obstacles)
+    lo, hi = lo - margin, hi + margin
     cand = np.flatnonzero(np.all((centres >= lo) & (centres <= hi), axis=-1))
     if cand.size:
         sd = signed_distance(centres[cand], obstacles)
@@ -246,6 +229,19 @@ def world_layout(obstacles: Obstacles, w: int) -> Obstacles:
     return Obstacles(**{f.name: np.asarray(getattr(obstacles, f.name))[w] for f in dataclasses.fields(obstacles)})
 
 
+@dataclass(frozen=True)
+class Window:
+    """One world's part of the whole grid (``GeodesicMaps``'s crop): its grid and graph, its first cell and cell
+    count per axis on the whole grid; a whole-grid cell outside reads the window cell ``take`` and adds ``gap`` m."""
+
+    grid: Grid
+    graph: _GridGraph
+    first: NDArray[np.int64]
+    count: NDArray[np.int64]
+    take: tuple[NDArray[np.int64], ...]
+    gap: Array
+
+
 class GeodesicMaps:
     """One geodesic map per (world, agent) of a ``SwarmSim``, recomputed for the worlds that reset.
 
@@ -298,7 +294,7 @@ class GeodesicMaps:
             if half is not None:
                 points += [goals[w] - half[w], goals[w] + half[w]]
             window = self._window(layout, np.concatenate(points))
-            grid, graph = (self.grid, self._graph) if window is None else window[:2]
+            grid, graph = (self.grid, self._graph) if window is None else (window.grid, window.graph)
             blocked = blocked_cells(grid, layout, self.inflate, graph.centres)
             parked = None
             if discs is not None and len(discs[j]):
@@ -320,9 +316,9 @@ class GeodesicMaps:
             )
             self.maps[w, rebuild] = maps[np.asarray(inverse).reshape(-1)]
 
-    def _window(self, layout: Obstacles, points: Array) -> tuple[Grid, _GridGraph, Array, Array] | None:
-        """The cropped grid of one world (its graph, first cell index and cell count per axis) round its
-        obstacles and ``points`` ``(K, dim)``; None without a crop or where it would be the whole grid."""
+    def _window(self, layout: Obstacles, points: Array) -> Window | None:
+        """The window of one world round its obstacles and ``points`` ``(K, dim)``; None without a crop or where it
+        would be the whole grid."""
         if self.crop == 0:
             return None
         grid = self.grid
@@ -333,19 +329,17 @@ class GeodesicMaps:
         count = np.maximum(np.minimum(np.ceil((hi - grid.low) / grid.cell).astype(np.int64), grid.shape) - first, 1)
         if np.array_equal(count, grid.shape):
             return None
-        window = Grid(grid.low + first * grid.cell, grid.cell, tuple(int(n) for n in count))
-        return window, _GridGraph(window), first, count
+        part = Grid(grid.low + first * grid.cell, grid.cell, tuple(int(n) for n in count))
+        # Each cell of the whole grid reads its nearest window cell, and adds the way to it.
+        near = [np.clip(np.arange(n), first[k], first[k] + count[k] - 1) for k, n in enumerate(grid.shape)]
+        gaps = np.meshgrid(*[(np.arange(n) - near[k]) * grid.cell for k, n in enumerate(grid.shape)], indexing="ij")
+        take = np.ix_(*[a - first[k] for k, a in enumerate(near)])
+        return Window(part, _GridGraph(part), first, count, take, np.sqrt(sum(g * g for g in gaps)))
 
-    def _spread(self, values: Array, window: tuple[Grid, _GridGraph, Array, Array] | None) -> Array:
-        """A map ``values`` on a cropped world's window, spread to the whole grid: each cell outside the window takes
-        its nearest window cell's value plus the distance to it."""
-        if window is None:
-            return values
-        first, count = window[2], window[3]
-        near = [np.clip(np.arange(n), first[k], first[k] + count[k] - 1) for k, n in enumerate(self.grid.shape)]
-        gaps = np.meshgrid(*[(np.arange(n) - near[k]) * self.grid.cell for k, n in enumerate(self.grid.shape)],
-                           indexing="ij")  # fmt: skip
-        return values[np.ix_(*[a - first[k] for k, a in enumerate(near)])] + np.sqrt(sum(g * g for g in gaps))
+    @staticmethod
+    def _spread(values: Array, window: Window | None) -> Array:
+        """A map ``values`` on a world's window, spread to the whole grid (``Window``)."""
+        return values if window is None else values[window.take] + window.gap
 
     def _map(
         self,

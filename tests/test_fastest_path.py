@@ -77,7 +77,7 @@ def test_the_time_map_walls_in_an_agent_the_attraction_holds_and_the_geodesic_ma
             continue
         free_starts += 1
         goal = sim.goal[w, 0]
-        times = maps._graph.distances(blocked, goal, None, maps._edge_cost(w, goal))
+        times = maps._graph.distances(blocked, goal, None, maps._graph.edge_weights(blocked, maps._edge_cost(w, goal)))
         lengths = maps._graph.distances(blocked, goal)
         assert lengths[start] < _UNREACHABLE
         walled += times[start] >= _UNREACHABLE

@@ -177,7 +177,8 @@ def test_cropped_maps_equal_the_whole_grids_inside_their_box_and_bound_it_outsid
     for w in range(sim.B):
         layout = geodesic.world_layout(sim.obstacles, w)
         window = cropped._window(layout, np.concatenate([sim.goal[w], sim.pos[w]]))
-        first, count = window.first, window.count
+        first = np.rint((window.grid.low - whole.grid.low) / whole.grid.cell).astype(int)
+        count = window.grid.shape
         assert window.grid.size < 0.6 * whole.grid.size  # a fraction of the cube is planned
         box = (slice(None), *(slice(int(a), int(a + n)) for a, n in zip(first, count, strict=True)))
         np.testing.assert_allclose(cropped.maps[w][box], whole.maps[w][box], rtol=1e-12, atol=1e-9)

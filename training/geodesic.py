@@ -105,21 +105,16 @@ class _GridGraph:
         return np.where(free[self.src] & free[self.dst], self.length if cost is None else cost, _BLOCKED_WEIGHT)
 
     def distances(
-        self,
-        blocked: NDArray[np.bool_],
-        goal: Array,
-        half: Array | None = None,
-        cost: Array | None = None,
-        weight: Array | None = None,
+        self, blocked: NDArray[np.bool_], goal: Array, half: Array | None = None, weight: Array | None = None
     ) -> Array:
         """Geodesic distance ``(size,)`` from ``goal`` ``(dim,)`` to every cell centre (blocked cells: huge); with
         ``half`` ``(dim,)``, from the box ``goal +- half`` (a target area: every free cell inside is a source).
-        ``cost`` ``(edges,)``: each edge's weight in the order of ``src``/``dst`` instead of its length (the time
-        to travel it from ``dst`` to ``src``: a time-to-goal map; the join to the goal stays a length).
-        ``weight``: ``edge_weights(blocked, cost)`` when the caller has it (one layout, many goals)."""
+        ``weight``: the edges' weights, ``edge_weights(blocked, cost)`` (default: their lengths); with a ``cost``
+        of each edge, the time to travel it from ``dst`` to ``src``, a time-to-goal map (the join to the goal
+        stays a length)."""
         grid = self.grid
         free = ~blocked.reshape(-1)
-        weight = self.edge_weights(blocked, cost) if weight is None else weight
+        weight = self.edge_weights(blocked) if weight is None else weight
         join = np.zeros(0, np.int64)
         if half is not None:
             inside = np.all(np.abs(self.centres - goal) <= half, axis=-1) & free
@@ -155,9 +150,7 @@ def layout_bounds(obstacles: Obstacles) -> tuple[Array, Array]:
     highs = [obstacles.sphere_center + obstacles.sphere_radius[:, None], obstacles.box_center + box_reach]
     if obstacles.dim == 2:
         lows, highs = lows + [poly], highs + [poly]
-    dim = obstacles.dim
-    return (np.min(np.concatenate(lows), axis=0, initial=np.inf) * np.ones(dim),
-            np.max(np.concatenate(highs), axis=0, initial=-np.inf) * np.ones(dim))  # fmt: skip
+    return np.min(np.concatenate(lows), axis=0, initial=np.inf), np.max(np.concatenate(highs), axis=0, initial=-np.inf)
 
 
 def blocked_cells(grid: Grid, obstacles: Obstacles, inflate: float, centres: Array | None = None) -> NDArray[np.bool_]:
@@ -183,14 +176,13 @@ def distance_map(
     goal: Array,
     graph: _GridGraph | None = None,
     half: Array | None = None,
-    cost: Array | None = None,
     weight: Array | None = None,
 ) -> Array:
     """Geodesic distance ``grid.shape`` from ``goal`` (or the box ``goal +- half``) to every cell centre, finite
-    everywhere (see module doc); with ``cost``, the edges' own weights, and ``weight`` as ``_GridGraph.distances``."""
+    everywhere (see module doc); ``weight``: the edges' weights (``_GridGraph.distances``)."""
     graph = graph or _GridGraph(grid)
     box = None if half is None else np.asarray(half, float)
-    dist = graph.distances(blocked, np.asarray(goal, float), box, cost, weight).reshape(grid.shape)
+    dist = graph.distances(blocked, np.asarray(goal, float), box, weight).reshape(grid.shape)
     reach = (~blocked) & (dist < _UNREACHABLE)
     if not reach.any():
         raise ValueError(f"goal {tuple(goal)} is not reachable from any free cell of the grid")
@@ -231,13 +223,11 @@ def world_layout(obstacles: Obstacles, w: int) -> Obstacles:
 
 @dataclass(frozen=True)
 class Window:
-    """One world's part of the whole grid (``GeodesicMaps``'s crop): its grid and graph, its first cell and cell
-    count per axis on the whole grid; a whole-grid cell outside reads the window cell ``take`` and adds ``gap`` m."""
+    """One world's part of the whole grid (``GeodesicMaps``'s crop): its grid and graph; a whole-grid cell reads the
+    window cell ``take`` and adds ``gap`` m (0 inside)."""
 
     grid: Grid
     graph: _GridGraph
-    first: NDArray[np.int64]
-    count: NDArray[np.int64]
     take: tuple[NDArray[np.int64], ...]
     gap: Array
 
@@ -334,7 +324,7 @@ class GeodesicMaps:
         near = [np.clip(np.arange(n), first[k], first[k] + count[k] - 1) for k, n in enumerate(grid.shape)]
         gaps = np.meshgrid(*[(np.arange(n) - near[k]) * grid.cell for k, n in enumerate(grid.shape)], indexing="ij")
         take = np.ix_(*[a - first[k] for k, a in enumerate(near)])
-        return Window(part, _GridGraph(part), first, count, take, np.sqrt(sum(g * g for g in gaps)))
+        return Window(part, _GridGraph(part), take, np.sqrt(sum(g * g for g in gaps)))
 
     @staticmethod
     def _spread(values: Array, window: Window | None) -> Array:
@@ -367,10 +357,10 @@ class GeodesicMaps:
 
         if parked is not None:
             try:
-                return distance_map(graph.grid, parked, goal, graph, half, cost, weight("parked", parked))
+                return distance_map(graph.grid, parked, goal, graph, half, weight("parked", parked))
             except ValueError:  # the parked agents cover the area or enclose the goal: plan through them
                 pass
-        return distance_map(graph.grid, blocked, goal, graph, half, cost, weight("blocked", blocked))
+        return distance_map(graph.grid, blocked, goal, graph, half, weight("blocked", blocked))
 
     def _edge_cost(self, w: int, goal: Array) -> Array | None:
         """The edges' weights of world ``w``'s map to ``goal`` (None: their lengths)."""

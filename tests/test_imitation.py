@@ -190,7 +190,9 @@ def test_short_imitation_frees_held_out_cups_and_resumes(tmp_path):
     assert len(values) == 2 and all(np.isfinite(values))
     learned, zero = result["train"]["learned"]["success_rate"], result["train"]["zero"]["success_rate"]
     assert zero == 0.0 and learned >= 0.5, (learned, zero)
-    assert "Imitation before PPO" in (out / "eval.md").read_text()
+    report = (out / "eval.md").read_text()
+    # No PPO step ran: the report says so instead of a step count of 0 and an unset validation score.
+    assert "Imitation before PPO" in report and "no PPO step" in report and "at step -1" not in report, report
     # The saved model acts the same when reloaded as data.
     policy = trained.load(out)
     cfg, sampler = families.make_family("cup")
@@ -207,6 +209,8 @@ def test_short_imitation_frees_held_out_cups_and_resumes(tmp_path):
     assert metrics[1].startswith("0,") and metrics[1].split(",")[-1] != ""
     final = json.loads((out / "eval.json").read_text())
     assert final["training"]["env_steps"] >= 1536 and len(final["training"]["imitation"]) == len(rows) + 2
+    report = (out / "eval.md").read_text()
+    assert "env steps in" in report and "Best validation success" in report and "no PPO step" not in report, report
 
 
 def test_heading_block_shows_where_the_world_axes_lie():
@@ -636,7 +640,7 @@ def test_shipped_imitation_models_free_held_out_traps_and_keep_easy_cases():
     torch.set_num_threads(1)
     # The third version (mix_dagger), kept for comparison, is held to its losses by the tests below.
     students = ("mix_dagger_path_cancel",)
-    policies = {name: str(MODELS / name) for name in (*students, "cup3d_dagger", "cup3d_sym_sw9", "mix3d_path")}
+    policies = {name: str(MODELS / name) for name in (*students, "cup3d_dagger", "cup3d_sym_sw9", "mix3d_path_crowd")}
     rows = suite.select_rows(["trap_v", "trap_l", "inside_u", "clutter", "scenario:apf_vs_nf_c",
                               "scenario:single_robot", "scenario:hpf_escape", "trap3d_u",
                               "scenario:sphere3d_single"])  # fmt: skip
@@ -654,8 +658,8 @@ def test_shipped_imitation_models_free_held_out_traps_and_keep_easy_cases():
     escape = res["scenario:hpf_escape"]
     assert escape["zero"]["success"] == 0.0 and escape["mix_dagger_path_cancel"]["success"] >= 0.9, escape
     assert res["trap3d_u"]["zero"]["success"] == 0.0 and res["trap3d_u"]["cup3d_dagger"]["success"] >= 0.45
-    assert res["trap3d_u"]["cup3d_sym_sw9"]["success"] >= 0.8 and res["trap3d_u"]["mix3d_path"]["success"] >= 0.8
-    for model in ("cup3d_dagger", "cup3d_sym_sw9", "mix3d_path"):
+    assert res["trap3d_u"]["cup3d_sym_sw9"]["success"] >= 0.8 and res["trap3d_u"]["mix3d_path_crowd"]["success"] >= 0.8
+    for model in ("cup3d_dagger", "cup3d_sym_sw9", "mix3d_path_crowd"):
         assert res["scenario:sphere3d_single"][model]["success"] == 1.0, model
     for model in students:
         assert "refused" in res["trap3d_u"][model], model
@@ -664,18 +668,19 @@ def test_shipped_imitation_models_free_held_out_traps_and_keep_easy_cases():
 
 def test_the_shipped_3d_path_student_brings_the_quadrotor_swarm_in_where_the_residual_student_stalls():
     """``swarm16_3d`` (16 quadrotors round two spheres and a column, u_max 1, never trained on): the field alone
-    brings every drone in; the world-frame path student (``mix3d_path``) too, on paths no longer than the field's
+    brings every drone in; the world-frame path student (``mix3d_path_crowd``) too, on paths no longer than the field's
     by 5 %, while the single-cup residual student (``cup3d_sym_sw9``) leaves drones short in every episode."""
     import torch
 
     from training import suite
 
     torch.set_num_threads(1)
-    policies = {name: str(MODELS / name) for name in ("cup3d_sym_sw9", "mix3d_path")}
+    policies = {name: str(MODELS / name) for name in ("cup3d_sym_sw9", "mix3d_path_crowd")}
     (row,) = suite.run_suite(policies, suite.select_rows(["scenario:swarm16_3d"]), 8, baselines=("zero",))["rows"]
     res = row["results"]
-    assert res["zero"]["success"] == res["mix3d_path"]["success"] == 1.0, res
-    assert res["mix3d_path"]["path_ratio"] <= 1.05 and res["mix3d_path"]["contacts"] <= res["zero"]["contacts"]
+    shipped = res["mix3d_path_crowd"]
+    assert res["zero"]["success"] == shipped["success"] == 1.0, res
+    assert shipped["path_ratio"] <= 1.05 and shipped["contacts"] <= res["zero"]["contacts"], res
     assert res["cup3d_sym_sw9"]["success"] == 0.0 and res["cup3d_sym_sw9"]["arrived"] < 0.95, res
 
 

@@ -545,22 +545,32 @@ def test_dagger_with_a_crop_plans_the_teachers_maps_on_windows_and_labels_as_wit
     assert th.equal(weights[0], weights[1])
 
 
-def test_the_3d_path_config_builds_path_envs_and_saves_the_action_with_the_model():
-    """``training/configs/mix3d_path.toml``: every component env acts by directions, and the spec the trainer saves
-    carries the action and its cosine, so a loaded model acts by the rule it was trained with."""
+@pytest.mark.parametrize("config", ["mix3d_path", "mix3d_path_crowd"])
+def test_the_3d_path_config_builds_path_envs_and_saves_the_action_with_the_model(config):
+    """``training/configs/mix3d_path.toml`` and the shipped ``mix3d_path_crowd.toml``: every component env acts by
+    directions, and the spec the trainer saves carries the action and its cosine, so a loaded model acts by the
+    rule it was trained with. The crowd config's worlds hold 1 to 16 drones."""
     from pathlib import Path
 
     from stable_baselines3 import PPO
 
-    from training.builders import make_vec_env
+    from training.builders import evaluation_sets, make_vec_env
     from training.checkpoints import model_spec
     from training.config import load_config
 
-    cfg = load_config(Path(__file__).resolve().parents[1] / "training" / "configs" / "mix3d_path.toml")
+    cfg = load_config(Path(__file__).resolve().parents[1] / "training" / "configs" / f"{config}.toml")
     assert cfg.env.action == "path" and cfg.imitation.loss == "mode"
     small = dataclasses.replace(cfg.env, mixture=tuple({**c, "n_worlds": 2, "splits": 1} for c in cfg.env.mixture))
     venv = make_vec_env(small)
     assert all(e.path_action and e.path_agree == cfg.env.path_agree for e in venv.envs)
+    drones = {e.sim.N for e in venv.envs}
+    assert drones == ({1, 6, 8, 16} if config == "mix3d_path_crowd" else {1, 6, 8}), drones
+    # The run's evaluation covers every component's layouts: one family on other parameters is a set of its own.
+    sets = {label: scenario.n_agents for label, scenario, _ in evaluation_sets(cfg.env)}
+    expected = {"cup3d/tapf": 1, "swarm3d/tapf": 8, "clutter3d/tapf": 6}
+    if config == "mix3d_path_crowd":
+        expected.update({"clutter3d/tapf (n_agents=16, spacing=1.2)": 16, "clutter3d/tapf (n_agents=1)": 1})
+    assert sets == expected, sets
     model = PPO("MlpPolicy", venv, policy_kwargs={"net_arch": [8]}, device="cpu", n_steps=8, batch_size=8)
     spec = model_spec(cfg, model)
     assert spec.action == "path" and spec.path_agree == cfg.env.path_agree and spec.observer is None

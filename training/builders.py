@@ -60,7 +60,14 @@ def make_vec_env(env: EnvSection) -> Any:
 
         gains = GainRanges(**env.gains)
         return MixtureVecEnv(
-            env._components, observer_config(env), env.mix_seed, env.grid_cell, gains, env.action, env.path_agree
+            env._components,
+            observer_config(env),
+            env.mix_seed,
+            env.grid_cell,
+            gains,
+            env.action,
+            env.path_agree,
+            progress=env.progress,
         )
     scenario, sampler = build_scenario(env)
     return SwarmVecEnv(
@@ -76,19 +83,24 @@ def make_vec_env(env: EnvSection) -> Any:
 
 
 def evaluation_sets(env: EnvSection) -> list[tuple[str, ScenarioConfig, LayoutSampler | None]]:
-    """What validation and testing run: the scenario or family, or each distinct family/field of a mixture
-    at the field's mid-range gains and the family's own ``u_max``."""
+    """What validation and testing run: the scenario or family, or each distinct family/field/``family_params``
+    of a mixture at the field's mid-range gains and the family's own ``u_max``, labelled ``family/field`` (with
+    the parameters where the same family and field come with other ones earlier in the mixture)."""
     if not env.mixture:
         scenario, sampler = build_scenario(env)
         return [(env.family or env.scenario, scenario, sampler)]
     from training.mixture import default_field_overrides
 
-    sets, seen = [], set()
+    sets, seen, labels = [], set(), set()
     for comp in env._components:
-        label = f"{comp.family}/{comp.field}"
-        if label in seen:
+        key = (comp.family, comp.field, tuple(sorted((k, repr(v)) for k, v in comp.family_params.items())))
+        if key in seen:
             continue
-        seen.add(label)
+        seen.add(key)
+        label = f"{comp.family}/{comp.field}"
+        if label in labels:  # one family and field with other layout parameters: a set of its own
+            label += " (" + ", ".join(f"{k}={v}" for k, v in key[2]) + ")"
+        labels.add(label)
         scenario, sampler = make_family(
             comp.family, comp.family_params, **{**default_field_overrides(comp.field), **comp.overrides}
         )

@@ -77,6 +77,13 @@ class EnvSection:
             if not isinstance(c, Mapping):
                 raise ValueError(f"env.mixture[{i}] must be a table, got {c!r}")
             comps.append(dataclass_from_mapping(Component, dict(c), f"env.mixture[{i}]"))
+        if self.mixture:  # a component's own: at the env's level they would reach no world
+            for name in ("field", "overrides", "family_params"):
+                if getattr(self, name):
+                    raise ValueError(
+                        f"env.{name} = {getattr(self, name)!r} applies to one family or scenario; with env.mixture "
+                        f"give it in each component (env.mixture[i].{name})"
+                    )
         object.__setattr__(self, "mixture", tuple(dict(c) for c in self.mixture))
         object.__setattr__(self, "_components", tuple(comps))
         require_int("env.mix_seed", self.mix_seed, minimum=0)

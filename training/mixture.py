@@ -131,6 +131,7 @@ class MixtureVecEnv(SharedSlotsVecEnv):
         gains: GainRanges | None = None,
         action: str = "residual",
         path_agree: float = AGREE,
+        progress: str = "geodesic",
     ) -> None:
         if not components:
             raise ValueError("mixture needs at least one component, got none")
@@ -151,6 +152,7 @@ class MixtureVecEnv(SharedSlotsVecEnv):
                         scenario,
                         int(size),
                         sampler=sampler,
+                        progress=progress,
                         grid_cell=grid_cell,
                         observer=observer,
                         action_bound=bound,

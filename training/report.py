@@ -84,7 +84,7 @@ def eval_markdown(cfg: TrainConfig, result: dict[str, Any], state: RunState) -> 
         if cfg.env.family
         else f"scenario `{cfg.env.scenario}`"
         if cfg.env.scenario
-        else f"a mixture of {len(result['families'])} family/field pairs"
+        else f"a mixture of {len(result['families'])} family/field sets"
     )
     lines = [
         f"# Learned residual vs zero residual ({what}, field `{cfg.env.field or 'default'}`)",
@@ -118,11 +118,19 @@ def eval_markdown(cfg: TrainConfig, result: dict[str, Any], state: RunState) -> 
         f"Success gain: {t['success_gain_points']:+.1f} percentage points over {t['learned']['episodes']} held-out "
         f"episodes (layout seeds below {TRAIN_SEED_LOW}; training draws its layouts above).",
         "",
-        f"Training: {state.steps} env steps in {state.wall_s:.0f} s wall; collection {state.collect_s:.0f} s "
-        f"({state.steps / max(state.collect_s, 1e-9):.0f} env steps/s), update {state.update_s:.0f} s "
-        f"(collection/update = {state.collect_s / max(state.update_s, 1e-9):.2f}), validation and checkpoints "
-        f"{state.other_s:.0f} s. Best validation success {state.best_val:.3f} at step {state.best_step}.",
     ]
+    if state.steps:
+        best = (
+            f" Best validation success {state.best_val:.3f} at step {state.best_step}." if state.best_step >= 0 else ""
+        )
+        lines.append(
+            f"Training: {state.steps} env steps in {state.wall_s:.0f} s wall; collection {state.collect_s:.0f} s "
+            f"({state.steps / max(state.collect_s, 1e-9):.0f} env steps/s), update {state.update_s:.0f} s "
+            f"(collection/update = {state.collect_s / max(state.update_s, 1e-9):.2f}), validation and checkpoints "
+            f"{state.other_s:.0f} s.{best}"
+        )
+    else:  # the imitated policy alone (train.total_steps = 0): no PPO step, no validation to report
+        lines.append("Training: no PPO step (`train.total_steps = 0`): the model is the imitated policy.")
     dagger = [r for r in state.imitation_rows if "iteration" in r]
     if dagger:
         lines += [

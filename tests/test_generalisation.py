@@ -249,8 +249,8 @@ def test_a_3d_mixture_reads_the_envs_own_observation_and_dimensions_do_not_mix()
 
 def test_a_mixture_keeps_its_progress_and_refuses_a_single_familys_settings():
     """``env.progress`` reaches every component env (a 3-D mixture's ``euclidean`` builds no distance maps for its
-    reward); ``env.field``, ``env.overrides`` and ``env.family_params`` belong to a component and are refused by
-    name at the env's level, where they would reach no world."""
+    reward); ``env.field``, ``env.overrides``, ``env.family_params`` and ``env.n_worlds`` belong to a component and
+    are refused by name at the env's level, where they would reach no world; so is the RLlib backend."""
     from training.builders import make_vec_env
 
     comps = [{"family": "cup3d", "n_worlds": 2, "splits": 1}, {"family": "swarm3d", "n_worlds": 1, "splits": 1}]
@@ -262,13 +262,17 @@ def test_a_mixture_keeps_its_progress_and_refuses_a_single_familys_settings():
         venv.seed(0)
         obs, (_, reward, _, _) = venv.reset(), (venv.step_async(np.zeros((venv.num_envs, 3))), venv.step_wait())[1]
         assert np.all(np.isfinite(obs)) and np.all(np.isfinite(reward))
-    for name, value in (("field", "hpf"), ("overrides", {"u_max": 1.0}), ("family_params", {"n_agents": 4})):
+    settings = (("field", "hpf"), ("overrides", {"u_max": 1.0}), ("family_params", {"n_agents": 4}), ("n_worlds", 8))
+    for name, value in settings:
         bad = {"env": {"family": "", "mixture": [{"family": "trap_U"}], name: value}}
         with pytest.raises(ValueError, match=rf"env\.{name} = .*\(env\.mixture\[i\]\.{name}"):
             train_config.config_from_mapping(bad)
     cfg = cli.load_config(cli.Path(cli.__file__).parent / "configs" / "mix_dagger_path_cancel.toml")
     with pytest.raises(ValueError, match="env.field"):
         cli.apply_sets(cfg, ['env.field="hpf"'])
+    # RLlib's env is one family or scenario: a mixture is refused by name there, not deep in a Ray env runner.
+    with pytest.raises(ValueError, match="env.mixture runs with train.backend 'sb3' only"):
+        cli.apply_sets(cfg, ['imitation.teacher=""', 'train.backend="rllib"'])
 
 
 def test_gain_ranges_widen_the_draws_and_the_defaults_draw_as_before():

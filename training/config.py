@@ -78,11 +78,12 @@ class EnvSection:
                 raise ValueError(f"env.mixture[{i}] must be a table, got {c!r}")
             comps.append(dataclass_from_mapping(Component, dict(c), f"env.mixture[{i}]"))
         if self.mixture:  # a component's own: at the env's level they would reach no world
-            for name in ("field", "overrides", "family_params"):
-                if getattr(self, name):
+            unset = {"field": "", "overrides": {}, "family_params": {}, "n_worlds": type(self).n_worlds}
+            for name, default in unset.items():
+                if (value := getattr(self, name)) != default:
                     raise ValueError(
-                        f"env.{name} = {getattr(self, name)!r} applies to one family or scenario; with env.mixture "
-                        f"give it in each component (env.mixture[i].{name})"
+                        f"env.{name} = {value!r} applies to one family or scenario; with env.mixture give it in "
+                        f"each component (env.mixture[i].{name})"
                     )
         object.__setattr__(self, "mixture", tuple(dict(c) for c in self.mixture))
         object.__setattr__(self, "_components", tuple(comps))
@@ -245,6 +246,9 @@ class TrainConfig:
         if self.ppo.activation != "tanh" and self.train.backend != "sb3":
             raise ValueError(f"ppo.activation = {self.ppo.activation!r} runs with train.backend 'sb3' only (RLlib's "
                              f"policies here are tanh), got {self.train.backend!r}")  # fmt: skip
+        if self.env.mixture and self.train.backend != "sb3":
+            raise ValueError(f"env.mixture runs with train.backend 'sb3' only (the RLlib env is one family or "
+                             f"scenario), got {self.train.backend!r}")  # fmt: skip
         if self.env.action != "residual" and self.train.backend != "sb3":
             raise ValueError(f"env.action = {self.env.action!r} runs with train.backend 'sb3' only (the ParallelEnv's "
                              f"actions are residuals), got {self.train.backend!r}")  # fmt: skip

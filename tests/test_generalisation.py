@@ -260,7 +260,9 @@ def test_a_mixture_keeps_its_progress_and_refuses_a_single_familys_settings():
         assert [e.progress for e in venv.envs] == [progress] * 2
         assert all((e.geo is not None) == maps for e in venv.envs), progress
         venv.seed(0)
-        obs, (_, reward, _, _) = venv.reset(), (venv.step_async(np.zeros((venv.num_envs, 3))), venv.step_wait())[1]
+        obs = venv.reset()
+        venv.step_async(np.zeros((venv.num_envs, 3)))
+        _, reward, _, _ = venv.step_wait()
         assert np.all(np.isfinite(obs)) and np.all(np.isfinite(reward))
     settings = (("field", "hpf"), ("overrides", {"u_max": 1.0}), ("family_params", {"n_agents": 4}), ("n_worlds", 8))
     for name, value in settings:

@@ -407,6 +407,36 @@ def test_a_second_fit_thread_gives_the_same_weights_and_the_rollouts_keep_the_ru
     assert all(th.equal(weights[0][k], weights[1][k]) for k in weights[0])
 
 
+def test_dagger_alone_skips_the_geodesic_reward_maps_and_ends_on_the_same_weights():
+    """A run whose steps read no reward (no PPO step, no value rounds) rolls out with straight-line progress; the
+    geodesic maps it skips change no weight: two DAgger iterations end on the same weights bit for bit."""
+    import torch as th
+    from stable_baselines3 import PPO
+
+    from training.builders import rollout_env
+    from training.imitation import imitate
+
+    shipped = train_config.load_config(cli.Path(cli.__file__).parent / "configs" / "mix_dagger_path_cancel.toml")
+    assert shipped.env.progress == "geodesic"
+    assert rollout_env(shipped) == dataclasses.replace(shipped.env, progress="euclidean")
+    for reads in ({"train": {"total_steps": 4096}}, {"imitation": {"value_rounds": 1}}):
+        changed = train_config.apply_sets(shipped, [f"{k}.{n}={v}" for k, d in reads.items() for n, v in d.items()])
+        assert rollout_env(changed) is changed.env
+
+    cfg, sampler = families.make_family("trap_U")
+    weights = []
+    for progress in ("geodesic", "euclidean"):
+        th.manual_seed(0)
+        env = SwarmVecEnv(cfg, 8, sampler=sampler, progress=progress, observer=ObserverConfig(n_rays=8, lags=(5,)))
+        model = PPO("MlpPolicy", env, policy_kwargs={"net_arch": [32]}, seed=0, device="cpu")
+        section = ImitationSection(teacher="shortest", iterations=2, steps_per_iteration=80, epochs=1,
+                                   batch_size=512, value_rounds=0)  # fmt: skip
+        rows = imitate(model, env, section, seed=0)
+        assert rows[-1]["episodes"] > 0 and (env.geo is None) == (progress == "euclidean")
+        weights.append({k: v.clone() for k, v in model.policy.state_dict().items()})
+    assert all(th.equal(weights[0][k], weights[1][k]) for k in weights[0])
+
+
 def test_dagger_leaves_out_the_labels_of_a_standing_teacher_and_counts_stalls():
     """With ``still_speed``, the labels whose teacher drift (field plus label) is slower are not kept: the same
     teacher-only rollout keeps that share fewer (the cup teacher drives at 1.5-2 m/s, so 1.9 m/s leaves some out).

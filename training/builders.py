@@ -53,6 +53,17 @@ def observer_config(env: EnvSection) -> Any:
     return ObserverConfig(**obs)
 
 
+def rollout_env(cfg: TrainConfig) -> EnvSection:
+    """``cfg.env`` with straight-line progress where no step reads the reward (DAgger alone: no PPO step, no value
+    rounds): the geodesic maps are rebuilt at every world reset and change no label or weight."""
+    reads_reward = cfg.train.total_steps > 0 or cfg.imitation.value_rounds > 0
+    if cfg.env.progress != "geodesic" or reads_reward:
+        return cfg.env
+    log.info("no step reads the reward (train.total_steps = 0, imitation.value_rounds = 0): rollouts skip the "
+             "geodesic progress maps")  # fmt: skip
+    return dataclasses.replace(cfg.env, progress="euclidean")
+
+
 def make_vec_env(env: EnvSection) -> Any:
     """The SB3 VecEnv of ``env``."""
     if env.mixture:

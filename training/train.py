@@ -52,7 +52,7 @@ from typing import Any
 from swarm_env.config import ScenarioConfig, scenario_to_mapping
 from swarm_env.fileio import TEMP_SUFFIX, atomic_write, atomic_write_text, remove_stale_temps
 from training.archive import build_policy, read_archive
-from training.builders import evaluation_sets, make_model, make_vec_env
+from training.builders import evaluation_sets, make_model, make_vec_env, rollout_env
 from training.callback import make_callback
 from training.checkpoints import RunState, atomic_save_model, resume_from, write_checkpoint, write_metrics
 from training.config import BACKENDS, DEFAULT_CONFIG, TrainConfig, apply_sets, load_config, save_config
@@ -70,7 +70,7 @@ def run(cfg: TrainConfig, out: Path, resume: bool = False, progress: bool = True
     torch.set_num_threads(cfg.train.threads)
     out.mkdir(parents=True, exist_ok=True)
     remove_stale_temps(out)  # left by a killed run
-    venv = make_vec_env(cfg.env)
+    venv = make_vec_env(rollout_env(cfg))
     val_sets = evaluation_sets(cfg.env)
     val_scenario = val_sets[0][1]
     state = RunState()

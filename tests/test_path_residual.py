@@ -441,6 +441,7 @@ def test_a_saved_env_path_model_acts_by_the_rule_on_the_sim_the_env_and_the_quad
         policy.act_batch(sim.observe().reshape(sim.B * sim.N, -1))
     assert load(f"{path}#path_agree=1").agree == 1.0 and policy.agree == AGREE
     for spec, message in ((f"{path}#path_push=corner", "#path_push= is for a model on the residual observer"),
+                          (f"{path}#sight=1", "#sight= is for a model on the residual observer"),
                           (f"{path}#path_agree=7", "must be a cosine")):  # fmt: skip
         with pytest.raises(ValueError, match=message):
             load(spec)
@@ -574,3 +575,54 @@ def test_the_3d_path_config_builds_path_envs_and_saves_the_action_with_the_model
     model = PPO("MlpPolicy", venv, policy_kwargs={"net_arch": [8]}, device="cpu", n_steps=8, batch_size=8)
     spec = model_spec(cfg, model)
     assert spec.action == "path" and spec.path_agree == cfg.env.path_agree and spec.observer is None
+
+
+def test_the_sight_gate_leaves_the_field_alone_exactly_where_the_goal_is_in_clear_sight():
+    """``observer.sight_margin``: the residual is zero where the goal is within ``ray_range`` and the segment to it
+    keeps the margin beyond the agent radius (checked on 200 points of every segment), the path rule elsewhere."""
+    from swarm_env.geometry import signed_distance
+    from training.observation import in_sight
+
+    gated = dataclasses.replace(PATH, ray_range=12.0, sight_margin=0.5)
+    env = _env("clutter", n_worlds=24, observer=gated)
+    sim, rng = env.sim, np.random.default_rng(3)
+    counts = np.zeros(2, int)
+    for _ in range(30):
+        d, e, _ = goal_frame(sim.pos, sim.goal)
+        seen = in_sight(sim, d, e, gated.ray_range, gated.sight_margin)
+        counts += seen.sum(), (~seen).sum()
+        t = np.linspace(0.0, 1.0, 200)
+        points = sim.pos[..., None, :] + t[:, None] * (d[..., None, None] * e[..., None, :])
+        sd = signed_distance(points.reshape(env.B, -1, 2), sim.obstacles).min(-1).reshape(points.shape[:-1])
+        clear = (sd >= sim.config.agent_radius + gated.sight_margin - 1e-6).all(-1)
+        assert np.all(clear[seen]) and np.all(d[seen] <= gated.ray_range)
+        a = rng.normal(size=(env.B, env.N, 2))
+        u = env.observer.to_world(sim, a)
+        assert np.all(u[seen] == 0.0) and np.any(u[~seen] != 0.0)
+        env.step(rng.uniform(-1, 1, (env.num_envs, 2)).astype(np.float32))
+    assert counts.min() > 20, counts
+
+
+def test_sight_margin_is_checked_and_a_saved_path_model_takes_it_as_an_option_with_the_same_weights():
+    from pathlib import Path
+
+    import torch as th
+
+    from training.policy import load
+
+    for bad, message in ((-0.5, "observer.sight_margin must be"), ("wide", "observer.sight_margin must be")):
+        with pytest.raises(ValueError, match=message):
+            ObserverConfig(action="path", sight_margin=bad)
+    with pytest.raises(ValueError, match="observer.sight_margin = 0.5 needs action = 'path', got 'residual'"):
+        ObserverConfig(action="residual", sight_margin=0.5)
+    model = Path(__file__).resolve().parents[1] / "training" / "models" / "mix_dagger_path_cancel"
+    plain, gated = load(model), load(f"{model}#sight=1.0")
+    assert plain.actor.config.sight_margin == 0.0 and "sight 1 m" in gated.name
+    assert gated.actor.config == dataclasses.replace(plain.actor.config, sight_margin=1.0)
+    a, b = plain.model.state_dict(), gated.model.state_dict()
+    assert all(th.equal(a[k], b[k]) for k in a)
+    for spec, message in ((f"{model}#sight=far", "#sight= must be a number \\(m\\), got 'far'"),
+                          (f"{model}#sight=-1", "observer.sight_margin must be"),
+                          (f"{model.parent / 'mix_dagger'}#sight=1", "#sight= needs a path-action model")):  # fmt: skip
+        with pytest.raises(ValueError, match=message):
+            load(spec)

@@ -27,7 +27,8 @@ goal frame. ``path``: a direction to travel, in the goal frame, which ``to_world
 residual by the shortest-path teacher's rule (``training.path_residual``): make up the speed along it that
 the field does not give, cancel the field across it (``path_agree``: the field's cosine to it above which
 the sideways part is left alone; the teacher's 0.85, and 1 cancels it always; ``path_push``: the box's push where
-that would not advance: parallel to the direction as the teacher's, or the box's corner). A student regressing ``u``
+that would not advance: parallel to the direction as the teacher's, or the box's corner; ``sight_margin``: zero
+where the goal is in clear sight, the field alone). A student regressing ``u``
 on labels that split between two ways round an obstacle averages them into "cancel the field", and stands;
 one that learns the direction moves along whatever direction it picks.
 2-D only (the frame's second axis is the goal direction turned by 90 degrees).
@@ -52,6 +53,8 @@ Array = NDArray[np.float64]
 
 #: Sphere-tracing iterations of the range scan: enough to converge within 2 cm on the families' walls.
 _TRACE_STEPS = 12
+#: Sphere-tracing iterations of ``in_sight``: a segment that grazes a wall needs more and is then taken as hidden.
+_SIGHT_STEPS = 16
 #: The parked agents a range scan looks at: the nearest eight.
 _PARKED_SEEN = 8
 #: Columns of the velocity block, where it is on: after the goal (2) and field (3) blocks.
@@ -87,12 +90,22 @@ class ObserverConfig:
     #: advances farthest against the field; ``freeing``, the corner only where it frees an agent the parallel
     #: push holds.
     path_push: str = "parallel"
+    #: With ``action = "path"``: where the goal lies within ``ray_range`` and the straight segment to it keeps this
+    #: clearance (m, beyond the agent radius) from every obstacle, the residual is zero and the field acts alone
+    #: (``in_sight``). 0: off, the policy acts everywhere.
+    sight_margin: float = 0.0
 
     def __post_init__(self) -> None:
         require_choice("observer.action", self.action, ACTIONS)
         require_cosine("observer.path_agree", self.path_agree)
         require_choice("observer.path_push", self.path_push, PUSHES)
         object.__setattr__(self, "path_agree", float(self.path_agree))
+        require_positive("observer.sight_margin", self.sight_margin, allow_zero=True)
+        object.__setattr__(self, "sight_margin", float(self.sight_margin))
+        if self.sight_margin and self.action != "path":
+            raise ValueError(
+                f"observer.sight_margin = {self.sight_margin:g} needs action = 'path', got {self.action!r}"
+            )
         require_int("observer.n_rays", self.n_rays)
         require_positive("observer.ray_range", self.ray_range)
         lags = tuple(self.lags)
@@ -175,6 +188,16 @@ def range_scan(sim: SwarmSim, e: Array, n_rays: int, ray_range: float, parked: b
     if parked and N > 1 and sim.config.arrived_repel and sim.arrived.any():
         t = np.minimum(t, parked_range(sim.pos, dirs, sim.arrived, 2 * sim.config.agent_radius, ray_range))
     return t
+
+
+def in_sight(sim: SwarmSim, d: Array, e: Array, ray_range: float, margin: float) -> NDArray[np.bool_]:
+    """Agents ``(B, N)`` whose goal, ``d`` (m) away along the unit ``e`` ``(B, N, 2)``, lies within ``ray_range`` with
+    the straight segment to it ``margin`` (m) clear of every obstacle beyond the agent radius: a wide range ray."""
+    seen = d <= ray_range
+    if sim.obstacles.count and seen.any():
+        clearance = sim.config.agent_radius + margin
+        seen &= free_distance(sim.pos, e, d, sim.obstacles, clearance, _SIGHT_STEPS) >= d
+    return seen
 
 
 def parked_range(pos: Array, dirs: Array, parked: NDArray[np.bool_], reach: float, ray_range: float) -> Array:
@@ -292,8 +315,12 @@ class ResidualObserver:
         """Actions ``(B, N, 2)`` read in the goal frame, as world residuals within ``+-u_max`` per axis: the
         residual turned to the world, or with ``action = "path"`` the path rule on the normalised direction
         (a zero direction is the goal's)."""
-        _, e, e_perp = goal_frame(sim.pos, sim.goal)
+        d, e, e_perp = goal_frame(sim.pos, sim.goal)
         u = a[..., :1] * e + a[..., 1:] * e_perp
         if self.config.action == "path":
-            return direction_residual(sim, u, self.config.path_agree, self.config.path_push, zero=e)
+            u = direction_residual(sim, u, self.config.path_agree, self.config.path_push, zero=e)
+            if self.config.sight_margin:
+                seen = in_sight(sim, d, e, self.config.ray_range, self.config.sight_margin)
+                u = np.where(seen[..., None], 0.0, u)
+            return u
         return np.clip(u, -sim.config.u_max, sim.config.u_max)

@@ -208,13 +208,15 @@ def load(path: str | os.PathLike[str]) -> TrainedPolicy:
     ``#blank=rays+history`` shows those observer blocks empty to the model (an input ablation); ``parked``
     lets the rays pass the parked agents (``observer.parked``). ``#path_agree=1`` acts a path-action model by
     the path rule with that cosine (``observer.path_agree``), ``#path_push=corner`` with that push
-    (``observer.path_push``); the weights unchanged."""
+    (``observer.path_push``), ``#sight=0.5`` leaves the field alone where the goal is in sight with that margin (m,
+    ``observer.sight_margin``); the weights unchanged."""
     path, *options = str(path).split("#")
     settings = dict(o.partition("=")[::2] for o in options)
-    unknown_options = sorted(set(settings) - {"blank", "path_agree", "path_push"})
+    unknown_options = sorted(set(settings) - {"blank", "path_agree", "path_push", "sight"})
     if unknown_options or any("=" not in o for o in options):
         raise ValueError(
-            f"{path}: unknown model option(s) {options}; known are #blank=..., #path_agree=... and #path_push=..."
+            f"{path}: unknown model option(s) {options}; known are #blank=..., #path_agree=..., #path_push=... and "
+            "#sight=..."
         )
     if len(settings) < len(options):
         raise ValueError(f"{path}: a model option is given twice in {options}")
@@ -235,13 +237,13 @@ def load(path: str | os.PathLike[str]) -> TrainedPolicy:
         if blank:
             raise ValueError(f"{file}: #blank= needs a model trained with the residual observer")
         if archive.spec.action != "path":
-            if set(settings) & {"path_agree", "path_push"}:
+            if set(settings) & {"path_agree", "path_push", "sight"}:
                 raise ValueError(
-                    f"{file}: #path_agree= / #path_push= need a path-action model; its action is 'residual'"
+                    f"{file}: #path_agree= / #path_push= / #sight= need a path-action model; its action is 'residual'"
                 )
             return TrainedPolicy(model, name=str(path))
-        if "path_push" in settings:
-            raise ValueError(f"{file}: #path_push= is for a model on the residual observer")
+        if observer_only := sorted(set(settings) & {"path_push", "sight"}):
+            raise ValueError(f"{file}: #{observer_only[0]}= is for a model on the residual observer")
         agree = _agree_option(settings, archive.spec.path_agree)
         name = str(path) if "path_agree" not in settings else f"{path} (path_agree {agree:g})"
         return PathPolicy(model, name=name, agree=agree)
@@ -257,6 +259,15 @@ def load(path: str | os.PathLike[str]) -> TrainedPolicy:
             raise ValueError(f"{file}: #path_push= needs a path-action model; its action is {observer.action!r}")
         policy.actor.config = observer = dataclasses.replace(observer, path_push=settings["path_push"])
         policy.name = f"{policy.name} (path_push {observer.path_push})"
+    if "sight" in settings:
+        if observer.action != "path":
+            raise ValueError(f"{file}: #sight= needs a path-action model; its action is {observer.action!r}")
+        try:
+            margin = float(settings["sight"])
+        except ValueError:
+            raise ValueError(f"#sight= must be a number (m), got {settings['sight']!r}") from None
+        policy.actor.config = observer = dataclasses.replace(observer, sight_margin=margin)
+        policy.name = f"{policy.name} (sight {observer.sight_margin:g} m)"
     if blank:
         names = tuple(blank.split("+"))
         hideable = observer.blank_names()

@@ -604,6 +604,8 @@ def test_the_sight_gate_leaves_the_field_alone_exactly_where_the_goal_is_in_clea
 
 
 def test_sight_margin_is_checked_and_a_saved_path_model_takes_it_as_an_option_with_the_same_weights():
+    """``observer.sight_margin`` refuses a negative or non-numeric margin and any action but ``path``, by name;
+    ``#sight=M`` on a path-action model's path sets it and keeps the weights, and is refused on other models."""
     from pathlib import Path
 
     import torch as th

@@ -470,6 +470,50 @@ def test_the_labels_of_an_episodes_first_step_weigh_the_start_weight(monkeypatch
         ImitationSection(start_weight=0.5)
 
 
+def test_the_opening_resets_add_the_teachers_labels_of_fresh_worlds_at_rest(monkeypatch):
+    """With ``opening_resets = k``, each iteration's fit holds, after the rollouts' labels, k draws of a second env
+    of the same make: its observations at rest (no velocity, no history) and the teacher's labels there, from
+    worlds the rollouts never drew. Without the second env the option is refused by name."""
+    import torch as th
+    from stable_baselines3 import PPO
+
+    from training import imitation
+    from training.imitation import OPENING_SEED, fresh_columns, imitate
+
+    fits = []
+    real = imitation._regress
+    keep = lambda *a, **k: (fits.append((a[2].copy(), a[3].copy())), real(*a, **k))[1]  # noqa: E731
+    monkeypatch.setattr(imitation, "_regress", keep)
+    cfg, sampler = families.make_family("trap_L")
+    observer = ObserverConfig(n_rays=8, lags=(5, 10), action="path")
+
+    def env() -> SwarmVecEnv:
+        return SwarmVecEnv(cfg, 4, sampler=sampler, observer=observer)
+
+    th.manual_seed(0)
+    rollouts, opening = env(), env()
+    model = PPO("MlpPolicy", rollouts, policy_kwargs={"net_arch": [16]}, seed=0, device="cpu")
+    section = ImitationSection(teacher="shortest", iterations=1, epochs=1, value_rounds=0, steps_per_iteration=30,
+                               loss="mode", opening_resets=3)  # fmt: skip
+    (row,) = imitate(model, rollouts, section, seed=0, opening=opening)
+    (x, y), plain = fits[0], _one_dagger_iteration()
+    assert row["openings"] == 12 and row["samples"] == len(x) == 30 * 4 + 12 and "openings" not in plain
+
+    # The same draws again: a fresh env of the make, seeded as imitate seeds it, reset three times.
+    again = env()
+    again.seed(0 + OPENING_SEED)
+    teacher = Teacher(again, section.margin, section.replan_every)
+    draws = [(again.reset(), teacher.labels()) for _ in range(3)]
+    assert np.array_equal(x[-12:], np.concatenate([d[0] for d in draws]))
+    assert np.array_equal(y[-12:], np.concatenate([d[1] for d in draws]))
+    assert np.all(x[-12:, fresh_columns([again])] == 0.0) and np.allclose(np.linalg.norm(y[-12:], axis=1), 1.0)
+    assert not set(opening.world_seeds_used) & set(rollouts.world_seeds_used)
+    with pytest.raises(ValueError, match=r"imitation.opening_resets needs an opening env"):
+        imitate(model, env(), section, seed=0)
+    with pytest.raises(ValueError, match=r"imitation.opening_resets must be"):
+        ImitationSection(opening_resets=-1)
+
+
 def test_the_observer_tells_a_stall_from_its_history():
     """An agent that moved less than the distance over the observer's longest lag is stalled; one moving, or one
     whose world's history is shorter than that lag, is not."""

@@ -145,6 +145,12 @@ class ImitationSection:
     #: picks the side a trap is left by (README, "The first step decides"), yet it is one label of a few hundred
     #: in an episode; 1: every label alike.
     start_weight: float = 1.0
+    #: After each iteration's rollouts, a second env of the same make (components, gains, observer) is drawn
+    #: afresh this many times and every agent labelled at rest, where its observation shows no motion and no
+    #: history: first steps for the fit beside the rollouts' own few (one per episode). Where the rollouts'
+    #: first steps and their weight do not teach the side a trap is left by (README, "The first step decides"),
+    #: these add distinct worlds, not weight. Needs ``imitate``'s ``opening`` env; 0: none.
+    opening_resets: int = 0
 
     @property
     def shortfall_on_travel(self) -> bool:
@@ -165,6 +171,7 @@ class ImitationSection:
         for name in ("iterations", "steps_per_iteration", "epochs", "batch_size", "max_samples"):
             require_int(f"imitation.{name}", getattr(self, name))
         require_int("imitation.value_rounds", self.value_rounds, minimum=0)
+        require_int("imitation.opening_resets", self.opening_resets, minimum=0)
         require_int("imitation.fit_threads", self.fit_threads, minimum=0)
         if self.rollout_path_agree is not None:
             require_cosine("imitation.rollout_path_agree", self.rollout_path_agree)
@@ -273,8 +280,15 @@ def policy_mean(policy: Any, obs: Any) -> Any:
     return policy.action_net(policy.mlp_extractor.forward_actor(features))
 
 
-def imitate(model: Any, venv: Any, cfg: ImitationSection, seed: int) -> list[dict[str, Any]]:
-    """Train ``model.policy``'s actor by DAgger on ``venv`` (module doc); returns one row per iteration."""
+#: The opening env's seed is the run's plus this, so that its worlds are not the rollouts' own.
+OPENING_SEED = 500_000_000
+
+
+def imitate(
+    model: Any, venv: Any, cfg: ImitationSection, seed: int, opening: Any | None = None
+) -> list[dict[str, Any]]:
+    """Train ``model.policy``'s actor by DAgger on ``venv`` (module doc); returns one row per iteration.
+    ``opening``: an env of ``venv``'s make whose fresh starts ``cfg.opening_resets`` labels each iteration."""
     import torch as th
 
     policy = model.policy
@@ -298,6 +312,12 @@ def imitate(model: Any, venv: Any, cfg: ImitationSection, seed: int) -> list[dic
     saved_rules: list[tuple[SwarmVecEnv, float]] = []  # (env, its own cosine) while the rollouts use another
     fresh = fresh_columns(envs) if cfg.fresh_start > 0 else None
     teachers = [Teacher(env, cfg.margin, cfg.replan_every, cfg.teacher, cfg.crop) for env in envs]
+    openers: list[Teacher] = []
+    if cfg.opening_resets:
+        if opening is None or opening.observation_space.shape != venv.observation_space.shape:
+            raise ValueError("imitation.opening_resets needs an opening env of the rollouts' make (training.train)")
+        opening.seed(seed + OPENING_SEED)
+        openers = [Teacher(env, cfg.margin, cfg.replan_every, cfg.teacher, cfg.crop) for env in sub_envs(opening)]
     params = [*policy.features_extractor.parameters(), *policy.mlp_extractor.policy_net.parameters()]
     params += list(policy.action_net.parameters())
     optim = th.optim.Adam(params, lr=cfg.learning_rate)
@@ -319,7 +339,7 @@ def imitate(model: Any, venv: Any, cfg: ImitationSection, seed: int) -> list[dic
         for it in range(cfg.iterations):
             t0 = time.perf_counter()
             beta = cfg.beta_decay**it
-            successes = episodes = stalls = stills = starts = labelled = 0
+            successes = episodes = stalls = stills = starts = openings = labelled = 0
             for _ in range(cfg.steps_per_iteration):
                 labels = np.concatenate([t.labels() for t in teachers])
                 moving = np.concatenate([~env.sim.arrived.reshape(-1) for env in envs])
@@ -358,6 +378,17 @@ def imitate(model: Any, venv: Any, cfg: ImitationSection, seed: int) -> list[dic
                     if "is_success" in info:
                         episodes += 1
                         successes += info["is_success"]
+            for _ in range(cfg.opening_resets):  # every agent at rest in a fresh world: nothing has arrived
+                x0 = opening.reset()
+                n = len(x0)
+                idx = (head + np.arange(n)) % cfg.max_samples
+                data_x[idx], data_y[idx] = x0, np.concatenate([t.labels() for t in openers])
+                if data_f is not None:
+                    data_f[idx] = np.concatenate([t.forces() for t in openers])
+                if data_w is not None:
+                    data_w[idx] = cfg.start_weight
+                head, filled = (head + n) % cfg.max_samples, min(filled + n, cfg.max_samples)
+                openings += n
             t1 = time.perf_counter()
             # A constant step leaves the last fit as noisy as the first; the decay lets the labels of all
             # iterations settle into one policy.
@@ -391,6 +422,8 @@ def imitate(model: Any, venv: Any, cfg: ImitationSection, seed: int) -> list[dic
                 rows[-1]["stalled"] = stalls / max(labelled, 1)
             if cfg.start_weight != 1.0:  # the labels given the start weight
                 rows[-1]["starts"] = starts
+            if cfg.opening_resets:  # the labels of agents at rest in the opening env's fresh worlds
+                rows[-1]["openings"] = openings
             if cfg.still_speed > 0:  # the share left out, the teacher standing
                 rows[-1]["still"] = stills / max(labelled, 1)
             log.info(
@@ -399,7 +432,7 @@ def imitate(model: Any, venv: Any, cfg: ImitationSection, seed: int) -> list[dic
                 rows[-1]["collect_s"], rows[-1]["fit_s"],
             )  # fmt: skip
     finally:
-        for t in teachers:
+        for t in teachers + openers:
             t.close()
         for env, agree in saved_rules:  # PPO and the saved model act by the env's own
             env.set_path_agree(agree)

@@ -87,7 +87,8 @@ def run(cfg: TrainConfig, out: Path, resume: bool = False, progress: bool = True
             log.info("no checkpoint in %s yet: training from step 0 with its saved config", out)
         if cfg.imitation.teacher:
             t0 = time.perf_counter()
-            state.imitation_rows = imitate(model, venv, cfg.imitation, cfg.train.seed)
+            opening = make_vec_env(rollout_env(cfg)) if cfg.imitation.opening_resets else None
+            state.imitation_rows = imitate(model, venv, cfg.imitation, cfg.train.seed, opening)
             state.imitation_s = time.perf_counter() - t0
             write_checkpoint(model, out, state, cfg)  # a kill during PPO resumes after the imitation
     remaining = cfg.train.total_steps - model.num_timesteps

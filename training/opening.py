@@ -68,13 +68,20 @@ def _turn(sim: SwarmSim, u: np.ndarray) -> np.ndarray:
     return np.degrees(np.arctan2(cross, np.sum(to_goal * drift, axis=-1)))
 
 
-def first_side(row: Any, seeds: list[int], policy: Any) -> dict[str, Any]:
-    """Where the teacher's first drift turns more than ``TURNED`` degrees off the goal, how often the policy's
-    turns to the same side (``count_rate``)."""
+def first_turns(row: Any, seeds: list[int], policy: Any) -> tuple[SwarmSim, np.ndarray, np.ndarray]:
+    """The row's worlds of ``seeds`` at their starts, after ``policy`` has acted once (no step taken), and the turn
+    (``_turn``, degrees) of the policy's first drift and of the teacher's ``(E,)``."""
     sim, teacher = _start(row, seeds, policy)
     clip = sim.config.u_max
     own = _turn(sim, np.clip(np.asarray(policy.act_sim(sim), float), -clip, clip))
     its = _turn(sim, np.clip(np.asarray(teacher.act_sim(sim), float), -clip, clip))
+    return sim, own, its
+
+
+def first_side(row: Any, seeds: list[int], policy: Any) -> dict[str, Any]:
+    """Where the teacher's first drift turns more than ``TURNED`` degrees off the goal, how often the policy's
+    turns to the same side (``count_rate``)."""
+    _, own, its = first_turns(row, seeds, policy)
     turned = np.abs(its) > TURNED
     return count_rate(int(np.sum(np.sign(own[turned]) == np.sign(its[turned]))), int(turned.sum()))
 

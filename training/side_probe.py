@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from training.opening import TURNED, _start, _turn
+from training.opening import TURNED, first_turns
 from training.row_probe import probe_parser, run_probe
 from training.suite import EPISODES, as_sim_policy
 from training.suite_report import count_rate
@@ -42,10 +42,7 @@ def at_rest(row: Any, seeds: list[int], policy: Any) -> tuple[NDArray[np.float32
     actor = getattr(policy, "actor", None)
     if actor is None or not hasattr(actor, "features"):
         raise ValueError(f"the side probe reads a residual-observer model's observation, got {type(policy).__name__}")
-    sim, teacher = _start(row, seeds, policy)
-    clip = sim.config.u_max
-    own = _turn(sim, np.clip(np.asarray(policy.act_sim(sim), float), -clip, clip))
-    its = _turn(sim, np.clip(np.asarray(teacher.act_sim(sim), float), -clip, clip))
+    sim, own, its = first_turns(row, seeds, policy)
     # No step since: the state the policy has just acted on, observed as it saw it.
     x = actor.observer.features(sim)
     if actor.blank:
@@ -115,6 +112,8 @@ def side_probe(row_name: str, policy: Any, fit: int, episodes: int = EPISODES, s
 
 def render_markdown(res: dict[str, Any], meta: dict[str, Any]) -> str:
     def cell(r: dict[str, Any]) -> str:
+        if not r["n"]:
+            return "0 / 0"
         return f"{r['k']} / {r['n']}: {100 * r['rate']:.1f} % [{100 * r['low']:.1f}, {100 * r['high']:.1f}]"
 
     lines = [

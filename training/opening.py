@@ -24,7 +24,7 @@ from swarm_env.sim import SwarmSim
 from training.row_probe import probe_parser, run_probe
 from training.shortest_path import ShortestPathFollower
 from training.suite import EPISODES, as_sim_policy
-from training.suite_report import count_rate
+from training.suite_report import count_cell, count_rate
 from training.suite_rows import row_named
 
 #: A first drift turned more than this many degrees off the goal's direction has a side (left or right).
@@ -107,11 +107,6 @@ def opening(row_name: str, policy: Any, teacher_steps: Sequence[int], episodes: 
 
 
 def render_markdown(res: dict[str, Any], meta: dict[str, Any]) -> str:
-    def cell(r: dict[str, Any]) -> str:
-        if not r["n"]:
-            return "0 / 0"
-        return f"{r['k']} / {r['n']}: {100 * r['rate']:.1f} % [{100 * r['low']:.1f}, {100 * r['high']:.1f}]"
-
     lines = [
         f"# Opening: `{res['policy']}` on `{res['row']}`, the teacher's first steps",
         "",
@@ -120,11 +115,11 @@ def render_markdown(res: dict[str, Any], meta: dict[str, Any]) -> str:
         "",
         "| the teacher acts the first ... steps, then the policy | success: count, % [Wilson 95 % interval] |",
         "| --- | --- |",
-        *[f"| {k} | {cell(r)} |" for k, r in res["teacher_steps"].items()],
-        f"| (the teacher throughout) | {cell(res['teacher_success'])} |",
+        *[f"| {k} | {count_cell(r)} |" for k, r in res["teacher_steps"].items()],
+        f"| (the teacher throughout) | {count_cell(res['teacher_success'])} |",
         "",
         f"Where the teacher's first drift turns more than {TURNED:g} degrees off the goal's direction, the policy's "
-        f"first drift turns to the same side in {cell(res['first_side'])}.",
+        f"first drift turns to the same side in {count_cell(res['first_side'])}.",
         "",
     ]
     return "\n".join(lines)

@@ -27,7 +27,7 @@ from training.evaluation import run_episodes
 from training.row_probe import probe_parser, run_probe
 from training.shortest_path import ShortestPathFollower
 from training.suite import EPISODES, as_sim_policy
-from training.suite_report import count_rate
+from training.suite_report import count_cell, count_rate
 from training.suite_rows import row_named
 
 #: An agent that moved less than ``STILL`` m over its last ``STILL_STEPS`` steps stands still.
@@ -88,9 +88,7 @@ def rescue(row_name: str, policy: Any, episodes: int = EPISODES, skip: int = 0) 
 
 def render_markdown(res: dict[str, Any], meta: dict[str, Any]) -> str:
     def cell(r: dict[str, Any]) -> str:
-        if not r["n"]:
-            return "-"
-        return f"{r['k']} / {r['n']}: {100 * r['rate']:.1f} % [{100 * r['low']:.1f}, {100 * r['high']:.1f}]"
+        return count_cell(r, "-")
 
     dist = "-" if res["goal_distance_m"] is None else "{:.2f}-{:.2f}".format(*res["goal_distance_m"])
     lines = [

@@ -24,7 +24,7 @@ from numpy.typing import NDArray
 from training.opening import TURNED, first_turns
 from training.row_probe import probe_parser, run_probe
 from training.suite import EPISODES, as_sim_policy
-from training.suite_report import count_rate
+from training.suite_report import count_cell, count_rate
 from training.suite_rows import BLOCK_SEEDS, row_named
 
 #: The fitted starts' seeds begin this far into the row's block: past every offset the suite and probes run.
@@ -111,11 +111,6 @@ def side_probe(row_name: str, policy: Any, fit: int, episodes: int = EPISODES, s
 
 
 def render_markdown(res: dict[str, Any], meta: dict[str, Any]) -> str:
-    def cell(r: dict[str, Any]) -> str:
-        if not r["n"]:
-            return "0 / 0"
-        return f"{r['k']} / {r['n']}: {100 * r['rate']:.1f} % [{100 * r['low']:.1f}, {100 * r['high']:.1f}]"
-
     lines = [
         f"# Side probe: `{res['policy']}` on `{res['row']}`, the teacher's first side at rest",
         "",
@@ -128,8 +123,8 @@ def render_markdown(res: dict[str, Any], meta: dict[str, Any]) -> str:
         "",
         "| from the observation at rest | same side as the teacher: count, % [Wilson 95 % interval] |",
         "| --- | --- |",
-        f"| a classifier fitted to the row's own starts | {cell(res['classifier'])} |",
-        f"| the policy's first drift | {cell(res['policy_side'])} |",
+        f"| a classifier fitted to the row's own starts | {count_cell(res['classifier'])} |",
+        f"| the policy's first drift | {count_cell(res['policy_side'])} |",
         "",
     ]
     return "\n".join(lines)

@@ -165,6 +165,13 @@ def count_rate(k: int, n: int) -> dict[str, Any]:
     return {"k": int(k), "n": int(n), "rate": float(rate), "low": float(low), "high": float(high)}
 
 
+def count_cell(r: dict[str, Any], empty: str = "0 / 0") -> str:
+    """A ``count_rate`` as a report's cell: ``k / n: rate % [low, high]`` (``empty`` where ``n`` is 0)."""
+    if not r["n"]:
+        return empty
+    return f"{r['k']} / {r['n']}: {100 * r['rate']:.1f} % [{100 * r['low']:.1f}, {100 * r['high']:.1f}]"
+
+
 def command_meta(module: str, argv: Sequence[str] | None, started: float) -> dict[str, Any]:
     """A report's provenance: the command line of ``python -m module`` (``argv``, or the process's), when it
     was written and the seconds since ``started`` (a ``time.perf_counter()``)."""

@@ -329,6 +329,19 @@ def imitate(
     weighted = cfg.stall_weight != 1.0 or cfg.start_weight != 1.0
     data_w = np.ones(cfg.max_samples, np.float32) if weighted else None
     filled, head = 0, 0
+
+    def store(x: NDArray[np.float32], y: NDArray[np.float32], f: Any = None, w: Any = 1.0) -> None:
+        """Keep labels ``y`` of observations ``x`` (``f``: their forces, ``w``: their weights) in the ring."""
+        nonlocal head, filled
+        n = len(x)
+        idx = (head + np.arange(n)) % cfg.max_samples
+        data_x[idx], data_y[idx] = x, y
+        if data_f is not None:
+            data_f[idx] = f
+        if data_w is not None:
+            data_w[idx] = w
+        head, filled = (head + n) % cfg.max_samples, min(filled + n, cfg.max_samples)
+
     keep = float(np.exp(-1.0 / cfg.noise_steps))  # the disturbance's step-to-step correlation
     # Drawn only when on, so that a run without it keeps the random stream (and the weights) of earlier versions.
     noise = rng.normal(0.0, cfg.action_noise * bound, (len(obs), data_y.shape[1])) if cfg.action_noise else 0.0
@@ -358,21 +371,17 @@ def imitate(
                     still = moving & (np.linalg.norm(labels + forces, axis=-1) < cfg.still_speed)
                     stills += int(still.sum())
                     moving = moving & ~still
-                n = int(moving.sum())
-                idx = (head + np.arange(n)) % cfg.max_samples
-                data_x[idx], data_y[idx] = obs[moving], labels[moving]
-                if data_f is not None:
-                    data_f[idx] = forces[moving]
+                weight: Any = 1.0
                 if data_w is not None:
-                    stalled = first = np.zeros(n, bool)
+                    stalled = first = np.zeros(int(moving.sum()), bool)
                     if cfg.stall_weight != 1.0:
                         stalled = np.concatenate([t.stalled(cfg.stall_distance, cfg.stall_clear) for t in teachers])
                         stalled = stalled[moving]
                     if cfg.start_weight != 1.0:  # sim.t counts each world's steps since its reset
                         first = np.concatenate([np.repeat(env.sim.t == 0, env.sim.N) for env in envs])[moving]
-                    data_w[idx] = np.where(stalled, cfg.stall_weight, 1.0) * np.where(first, cfg.start_weight, 1.0)
+                    weight = np.where(stalled, cfg.stall_weight, 1.0) * np.where(first, cfg.start_weight, 1.0)
                     stalls, starts = stalls + int(stalled.sum()), starts + int(first.sum())
-                head, filled = (head + n) % cfg.max_samples, min(filled + n, cfg.max_samples)
+                store(obs[moving], labels[moving], None if data_f is None else forces[moving], weight)
                 obs, _, _, infos = venv.step(actions)
                 for info in infos:
                     if "is_success" in info:
@@ -380,15 +389,9 @@ def imitate(
                         successes += info["is_success"]
             for _ in range(cfg.opening_resets):  # every agent at rest in a fresh world: nothing has arrived
                 x0 = opening.reset()
-                n = len(x0)
-                idx = (head + np.arange(n)) % cfg.max_samples
-                data_x[idx], data_y[idx] = x0, np.concatenate([t.labels() for t in openers])
-                if data_f is not None:
-                    data_f[idx] = np.concatenate([t.forces() for t in openers])
-                if data_w is not None:
-                    data_w[idx] = cfg.start_weight
-                head, filled = (head + n) % cfg.max_samples, min(filled + n, cfg.max_samples)
-                openings += n
+                forces0 = None if data_f is None else np.concatenate([t.forces() for t in openers])
+                store(x0, np.concatenate([t.labels() for t in openers]), forces0, cfg.start_weight)
+                openings += len(x0)
             t1 = time.perf_counter()
             # A constant step leaves the last fit as noisy as the first; the decay lets the labels of all
             # iterations settle into one policy.

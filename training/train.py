@@ -70,7 +70,8 @@ def run(cfg: TrainConfig, out: Path, resume: bool = False, progress: bool = True
     torch.set_num_threads(cfg.train.threads)
     out.mkdir(parents=True, exist_ok=True)
     remove_stale_temps(out)  # left by a killed run
-    venv = make_vec_env(rollout_env(cfg))
+    rollouts = rollout_env(cfg)
+    venv = make_vec_env(rollouts)
     val_sets = evaluation_sets(cfg.env)
     val_scenario = val_sets[0][1]
     state = RunState()
@@ -87,7 +88,7 @@ def run(cfg: TrainConfig, out: Path, resume: bool = False, progress: bool = True
             log.info("no checkpoint in %s yet: training from step 0 with its saved config", out)
         if cfg.imitation.teacher:
             t0 = time.perf_counter()
-            opening = make_vec_env(rollout_env(cfg)) if cfg.imitation.opening_resets else None
+            opening = make_vec_env(rollouts) if cfg.imitation.opening_resets else None
             state.imitation_rows = imitate(model, venv, cfg.imitation, cfg.train.seed, opening)
             state.imitation_s = time.perf_counter() - t0
             write_checkpoint(model, out, state, cfg)  # a kill during PPO resumes after the imitation

@@ -9,6 +9,9 @@ the observation. On the row's held-out seeds (``--episodes``, ``--skip``) ``side
 ``side_probe.json`` give how often the classifier's side is the teacher's, beside how often the policy's own
 first drift is (``training.opening.first_side``), with Wilson 95 % intervals. The classifier fits the row's own
 layouts, so its rate is near what the observation holds; a policy far below it has not learned what it sees.
+``--family trap_L`` also counts the policy's first side on that training family's starts (its seeds from
+``--skip``, below the training range, so never drawn in training) with the row's field and ``u_max``: where the
+policy learned the side at rest on its own layouts but not on the row's, the gap is one of generalisation.
 """
 
 from __future__ import annotations
@@ -21,6 +24,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from training.families import family_dim, family_names, make_family
 from training.opening import TURNED, first_turns
 from training.row_probe import probe_parser, run_probe
 from training.suite import EPISODES, as_sim_policy
@@ -33,6 +37,20 @@ FIT_SKIP = 10_000
 HIDDEN = (128, 128)
 #: Full-batch Adam steps of the fit, and its learning rate.
 FIT_STEPS, FIT_LR = 600, 1e-3
+
+
+class FamilyStarts:
+    """A training family's layouts as a probe row (``build``): the family's generator, with ``row``'s field, field
+    parameters and ``u_max``, so that only the layouts differ from the row's."""
+
+    def __init__(self, family: str, row: Any) -> None:
+        if family not in family_names() or family_dim(family) != 2:
+            raise ValueError(f"--family must be a 2-D training family ({', '.join(family_names())}), got {family!r}")
+        self.name, self.row = family, row
+
+    def build(self) -> tuple[Any, Any]:
+        cfg, _ = self.row.build()
+        return make_family(self.name, field=cfg.field, field_params=cfg.field_params, u_max=cfg.u_max)
 
 
 def at_rest(row: Any, seeds: list[int], policy: Any) -> tuple[NDArray[np.float32], NDArray[np.float64],
@@ -78,11 +96,14 @@ def fit_side(x: NDArray[np.float32], left: NDArray[np.bool_], seed: int = 0) -> 
     return predict
 
 
-def side_probe(row_name: str, policy: Any, fit: int, episodes: int = EPISODES, skip: int = 0) -> dict[str, Any]:
-    """The classifier's and the policy's agreement with the teacher's first side on ``row_name`` (module doc)."""
+def side_probe(row_name: str, policy: Any, fit: int, episodes: int = EPISODES, skip: int = 0,
+               family: str | None = None) -> dict[str, Any]:  # fmt: skip
+    """The classifier's and the policy's agreement with the teacher's first side on ``row_name``, and the policy's
+    on the training ``family``'s starts (module doc)."""
     row = row_named(row_name)
     if row.dim != 2:
         raise ValueError(f"row {row_name!r} is {row.dim}-D; the side probe runs 2-D rows")
+    starts = None if family is None else FamilyStarts(family, row)
     if not isinstance(fit, int) or fit < 10 or FIT_SKIP + fit > BLOCK_SEEDS:
         raise ValueError(f"--fit must be an integer from 10 to {BLOCK_SEEDS - FIT_SKIP}, got {fit!r}")
     if skip + episodes > FIT_SKIP:
@@ -98,6 +119,13 @@ def side_probe(row_name: str, policy: Any, fit: int, episodes: int = EPISODES, s
         raise ValueError(f"the {fit} fitted starts of {row_name!r} turn to fewer than two sides: raise --fit")
     predict = fit_side(x_fit[sided_fit], its_fit[sided_fit] > 0)
     teacher_left = its[sided] > 0
+    extra: dict[str, Any] = {}
+    if starts is not None:
+        _, own_f, its_f = first_turns(starts, list(range(skip, skip + episodes)), sim_policy)
+        turned = np.abs(its_f) > TURNED
+        same = int(np.sum(np.sign(own_f[turned]) == np.sign(its_f[turned])))
+        extra = {"family": family, "family_seeds": [skip, skip + episodes - 1],
+                 "family_side": count_rate(same, int(turned.sum()))}  # fmt: skip
     return {
         "row": row_name,
         "episodes": len(seeds),
@@ -107,6 +135,7 @@ def side_probe(row_name: str, policy: Any, fit: int, episodes: int = EPISODES, s
         "fit_sided": int(sided_fit.sum()),
         "classifier": count_rate(int(np.sum(predict(x[sided]) == teacher_left)), int(sided.sum())),
         "policy_side": count_rate(int(np.sum(np.sign(own[sided]) == np.sign(its[sided]))), int(sided.sum())),
+        **extra,
     }
 
 
@@ -125,8 +154,13 @@ def render_markdown(res: dict[str, Any], meta: dict[str, Any]) -> str:
         "| --- | --- |",
         f"| a classifier fitted to the row's own starts | {count_cell(res['classifier'])} |",
         f"| the policy's first drift | {count_cell(res['policy_side'])} |",
-        "",
     ]
+    if "family" in res:
+        lines.append(
+            f"| the policy's first drift on the training family `{res['family']}`'s starts (seeds "
+            f"{res['family_seeds'][0]}-{res['family_seeds'][1]}) | {count_cell(res['family_side'])} |"
+        )
+    lines.append("")
     return "\n".join(lines)
 
 
@@ -135,15 +169,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     p = probe_parser("python -m training.side_probe", __doc__.split("\n\n")[0],
                      "a 2-D suite row (python -m training.suite --list)", "side_probe")  # fmt: skip
     p.add_argument("--fit", type=int, default=16_000, help="starts the classifier is fitted on (default 16000)")
+    p.add_argument("--family", default=None, help="also the policy's side on this 2-D training family's starts")
     args = p.parse_args(argv)
     res = run_probe("training.side_probe", "side_probe", args, argv,
-                    lambda policy: side_probe(args.row, policy, args.fit, args.episodes, args.skip),
+                    lambda policy: side_probe(args.row, policy, args.fit, args.episodes, args.skip, args.family),
                     render_markdown)  # fmt: skip
     if res is None:
         return 2
     c, s = res["classifier"], res["policy_side"]
+    fam = "" if args.family is None else f", on {args.family} {res['family_side']['k']} / {res['family_side']['n']}"
     print(f"the teacher's side from the observation at rest: classifier {c['k']} / {c['n']}, policy {s['k']} / "
-          f"{s['n']}; report: {Path(args.out) / 'side_probe.md'}")  # fmt: skip
+          f"{s['n']}{fam}; report: {Path(args.out) / 'side_probe.md'}")  # fmt: skip
     return 0
 
 

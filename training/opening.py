@@ -82,6 +82,12 @@ def first_side(row: Any, seeds: list[int], policy: Any) -> dict[str, Any]:
     """Where the teacher's first drift turns more than ``TURNED`` degrees off the goal, how often the policy's
     turns to the same side (``count_rate``)."""
     _, own, its = first_turns(row, seeds, policy)
+    return same_side(own, its)
+
+
+def same_side(own: np.ndarray, its: np.ndarray) -> dict[str, Any]:
+    """Of the turns ``its`` ``(E,)`` (deg) beyond ``TURNED``, how many the turns ``own`` ``(E,)`` share the side of
+    (``count_rate``)."""
     turned = np.abs(its) > TURNED
     return count_rate(int(np.sum(np.sign(own[turned]) == np.sign(its[turned]))), int(turned.sum()))
 

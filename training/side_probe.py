@@ -25,7 +25,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from training.families import family_dim, family_names, make_family
-from training.opening import TURNED, first_turns
+from training.opening import TURNED, first_side, first_turns, same_side
 from training.row_probe import probe_parser, run_probe
 from training.suite import EPISODES, as_sim_policy
 from training.suite_report import count_cell, count_rate
@@ -121,11 +121,8 @@ def side_probe(row_name: str, policy: Any, fit: int, episodes: int = EPISODES, s
     teacher_left = its[sided] > 0
     extra: dict[str, Any] = {}
     if starts is not None:
-        _, own_f, its_f = first_turns(starts, list(range(skip, skip + episodes)), sim_policy)
-        turned = np.abs(its_f) > TURNED
-        same = int(np.sum(np.sign(own_f[turned]) == np.sign(its_f[turned])))
         extra = {"family": family, "family_seeds": [skip, skip + episodes - 1],
-                 "family_side": count_rate(same, int(turned.sum()))}  # fmt: skip
+                 "family_side": first_side(starts, list(range(skip, skip + episodes)), sim_policy)}  # fmt: skip
     return {
         "row": row_name,
         "episodes": len(seeds),
@@ -134,7 +131,7 @@ def side_probe(row_name: str, policy: Any, fit: int, episodes: int = EPISODES, s
         "fit_seeds": [FIT_SKIP, FIT_SKIP + fit - 1],
         "fit_sided": int(sided_fit.sum()),
         "classifier": count_rate(int(np.sum(predict(x[sided]) == teacher_left)), int(sided.sum())),
-        "policy_side": count_rate(int(np.sum(np.sign(own[sided]) == np.sign(its[sided]))), int(sided.sum())),
+        "policy_side": same_side(own, its),
         **extra,
     }
 

@@ -133,6 +133,11 @@ def test_imitation_config_is_checked_and_named():
     assert cancel.env == agree.env
     assert cancel.imitation == dataclasses.replace(path_mode.imitation, rollout_path_agree=0.85)
     assert cancel.ppo == path_mode.ppo and cancel.train == path_mode.train and cancel.eval == path_mode.eval
+    # The sixth version: the fifth's rollouts (so its weights), opened by TangentBug's rule.
+    tangent = train_config.load_config(configs / "mix_dagger_tangent.toml")
+    assert tangent.env == dataclasses.replace(cancel.env, observer={**cancel.env.observer, "opening": "tangent"})
+    assert tangent.imitation == dataclasses.replace(cancel.imitation, rollout_opening="policy")
+    assert tangent.ppo == cancel.ppo and tangent.train == cancel.train and tangent.eval == cancel.eval
     # The L-share variant of the fifth version: trap_L on tapf 12 -> 20 worlds, trap_C on tapf 16 -> 8.
     share = train_config.load_config(configs / "mix_dagger_path_cancel_l20c8.toml")
     worlds = {("trap_L", 12): 20, ("trap_C", 16): 8}
@@ -713,7 +718,7 @@ def test_shipped_imitation_models_free_held_out_traps_and_keep_easy_cases():
 
     torch.set_num_threads(1)
     # The third version (mix_dagger), kept for comparison, is held to its losses by the tests below.
-    students = ("mix_dagger_path_cancel",)
+    students = ("mix_dagger_tangent", "mix_dagger_path_cancel")
     policies = {name: str(MODELS / name) for name in (*students, "cup3d_dagger", "cup3d_sym_sw9", "mix3d_path_crowd")}
     rows = suite.select_rows(["trap_v", "trap_l", "inside_u", "clutter", "scenario:apf_vs_nf_c",
                               "scenario:single_robot", "scenario:hpf_escape", "trap3d_u",
@@ -730,7 +735,7 @@ def test_shipped_imitation_models_free_held_out_traps_and_keep_easy_cases():
     # hpf_escape's two robots meet head on: the third version stands there with its push cancelling the field
     # (the next test); the path action, whose push is the teacher's rule on a direction, goes round.
     escape = res["scenario:hpf_escape"]
-    assert escape["zero"]["success"] == 0.0 and escape["mix_dagger_path_cancel"]["success"] >= 0.9, escape
+    assert escape["zero"]["success"] == 0.0 and all(escape[model]["success"] >= 0.9 for model in students), escape
     assert res["trap3d_u"]["zero"]["success"] == 0.0 and res["trap3d_u"]["cup3d_dagger"]["success"] >= 0.45
     assert res["trap3d_u"]["cup3d_sym_sw9"]["success"] >= 0.8 and res["trap3d_u"]["mix3d_path_crowd"]["success"] >= 0.8
     for model in ("cup3d_dagger", "cup3d_sym_sw9", "mix3d_path_crowd"):

@@ -232,6 +232,25 @@ def test_rollouts_by_the_teachers_rule_train_its_weights_for_a_model_that_acts_b
         _imitated_weights(ObserverConfig(n_rays=8, ray_range=6.0), loss="mse", rollout_path_agree=AGREE)
 
 
+def test_rollouts_with_the_policys_opening_train_the_weights_of_a_model_that_opens_by_tangentbug():
+    """``imitation.rollout_opening``: an observer that opens by TangentBug's rule, rolled out with the policy's
+    opening, ends on the weights of one that never does, bit for bit, and keeps its own opening afterwards; rolled
+    out with its own, the first steps and so the weights differ. Bad values are refused by name."""
+    import torch as th
+
+    from training.imitation import ImitationSection
+
+    tangent = dataclasses.replace(PATH, opening="tangent")
+    policys, _ = _imitated_weights(PATH)
+    rolled, after = _imitated_weights(tangent, rollout_opening="policy")
+    own, _ = _imitated_weights(tangent)
+    assert after == tangent
+    assert all(th.equal(policys[k], rolled[k]) for k in policys)
+    assert not all(th.equal(policys[k], own[k]) for k in policys)
+    with pytest.raises(ValueError, match="imitation.rollout_opening must be one of"):
+        ImitationSection(teacher="shortest", rollout_opening="bug2")
+
+
 def test_the_shipped_fifth_version_is_the_fourths_weights_acted_by_the_rule_of_one():
     """``training/models/mix_dagger_path_cancel`` (rolled out by 0.85, saved with 1.0) holds the fourth version's
     weights bit for bit and acts by ``path_agree`` 1; ``#path_agree=`` still overrides it."""

@@ -32,7 +32,7 @@ from numpy.typing import NDArray
 from swarm_env.neighbors import k_nearest
 from swarm_env.validation import require_choice, require_cosine, require_fraction, require_int, require_positive
 from training.fastest_path import FOLLOWERS
-from training.observation import VELOCITY_COLUMNS
+from training.observation import OPENINGS, VELOCITY_COLUMNS
 from training.symmetry import SYMMETRIES, Turns, symmetry_turns
 from training.vec_env import SwarmVecEnv
 
@@ -135,6 +135,10 @@ class ImitationSection:
     #: the labels are directions either way. The shipped model rolls out by the teacher's 0.85 and acts by 1
     #: (README, "The fifth version").
     rollout_path_agree: float | None = None
+    #: With the residual observer: what picks the rollouts' first directions (``observer.opening``); the model is
+    #: saved with its own. Unset: its own. As with ``rollout_path_agree``, only the states visited depend on it;
+    #: ``policy`` rolls out a model that opens by TangentBug's rule as one that does not, so on the same weights.
+    rollout_opening: str | None = None
     #: The share (0-1) of each fitted batch whose observations show the velocity and history blocks as at an
     #: episode's start (zero: no motion yet, no history lived), their labels kept: the teacher's label depends on
     #: the world, not on the agent's past. A student that leans on its own past motion (the copycat problem,
@@ -176,6 +180,8 @@ class ImitationSection:
         if self.rollout_path_agree is not None:
             require_cosine("imitation.rollout_path_agree", self.rollout_path_agree)
             object.__setattr__(self, "rollout_path_agree", float(self.rollout_path_agree))
+        if self.rollout_opening is not None:
+            require_choice("imitation.rollout_opening", self.rollout_opening, OPENINGS)
         require_int("imitation.replan_every", self.replan_every, minimum=0)
         require_positive("imitation.crop", self.crop, allow_zero=True)
         require_positive("imitation.action_noise", self.action_noise, allow_zero=True)
@@ -310,6 +316,9 @@ def imitate(
             "'path'"
         )
     saved_rules: list[tuple[SwarmVecEnv, float]] = []  # (env, its own cosine) while the rollouts use another
+    if cfg.rollout_opening is not None and not all(env.observer is not None for env in envs):
+        raise ValueError("imitation.rollout_opening sets the observer's opening: it needs the residual observer")
+    saved_openings: list[tuple[SwarmVecEnv, str]] = []
     fresh = fresh_columns(envs) if cfg.fresh_start > 0 else None
     teachers = [Teacher(env, cfg.margin, cfg.replan_every, cfg.teacher, cfg.crop) for env in envs]
     openers: list[Teacher] = []
@@ -348,6 +357,8 @@ def imitate(
     rows: list[dict[str, Any]] = []
     if rollout_rule:
         saved_rules = [(env, env.set_path_agree(cfg.rollout_path_agree)) for env in envs]
+    if cfg.rollout_opening is not None:
+        saved_openings = [(env, env.set_opening(cfg.rollout_opening)) for env in envs]
     try:
         for it in range(cfg.iterations):
             t0 = time.perf_counter()
@@ -439,6 +450,8 @@ def imitate(
             t.close()
         for env, agree in saved_rules:  # PPO and the saved model act by the env's own
             env.set_path_agree(agree)
+        for env, opening in saved_openings:
+            env.set_opening(opening)
     for r in range(cfg.value_rounds):
         t0 = time.perf_counter()
         obs, loss = _fit_value(model, venv, obs, cfg, rng)

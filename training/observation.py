@@ -28,7 +28,8 @@ residual by the shortest-path teacher's rule (``training.path_residual``): make 
 the field does not give, cancel the field across it (``path_agree``: the field's cosine to it above which
 the sideways part is left alone; the teacher's 0.85, and 1 cancels it always; ``path_push``: the box's push where
 that would not advance: parallel to the direction as the teacher's, or the box's corner; ``sight_margin``: zero
-where the goal is in clear sight, the field alone). A student regressing ``u``
+where the goal is in clear sight, the field alone; ``opening``: ``tangent`` takes an episode's first direction
+from the range scan, by TangentBug's rule, where the goal is hidden: ``tangent_opening``). A student regressing ``u``
 on labels that split between two ways round an obstacle averages them into "cancel the field", and stands;
 one that learns the direction moves along whatever direction it picks.
 2-D only (the frame's second axis is the goal direction turned by 90 degrees).
@@ -59,6 +60,12 @@ _SIGHT_STEPS = 16
 _PARKED_SEEN = 8
 #: Columns of the velocity block, where it is on: after the goal (2) and field (3) blocks.
 VELOCITY_COLUMNS = slice(5, 7)
+#: What picks an episode's first direction (``observer.opening``): the policy, or TangentBug's rule on the range
+#: scan (``tangent_opening``).
+OPENINGS = ("policy", "tangent")
+#: A free range that grows by more than this (m) from one ray to the next passes an obstacle's end (TangentBug's
+#: discontinuity): the ray behind it runs past the edge. Set before any measurement, at several agent widths.
+TANGENT_JUMP = 1.5
 
 
 @dataclass(frozen=True)
@@ -94,6 +101,10 @@ class ObserverConfig:
     #: clearance (m, beyond the agent radius) from every obstacle, the residual is zero and the field acts alone
     #: (``in_sight``). 0: off, the policy acts everywhere.
     sight_margin: float = 0.0
+    #: With ``action = "path"``: what picks each episode's first direction, the one step whose observation shows no
+    #: motion and no history. ``policy``: the policy; ``tangent``: where the goal is hidden, the range scan's
+    #: nearer end of the obstacle in the way, by TangentBug's distance (``tangent_opening``); the policy elsewhere.
+    opening: str = "policy"
 
     def __post_init__(self) -> None:
         require_choice("observer.action", self.action, ACTIONS)
@@ -106,6 +117,9 @@ class ObserverConfig:
             raise ValueError(
                 f"observer.sight_margin = {self.sight_margin:g} needs action = 'path', got {self.action!r}"
             )
+        require_choice("observer.opening", self.opening, OPENINGS)
+        if self.opening != "policy" and self.action != "path":
+            raise ValueError(f"observer.opening = {self.opening!r} needs action = 'path', got {self.action!r}")
         require_int("observer.n_rays", self.n_rays)
         require_positive("observer.ray_range", self.ray_range)
         lags = tuple(self.lags)
@@ -188,6 +202,39 @@ def range_scan(sim: SwarmSim, e: Array, n_rays: int, ray_range: float, parked: b
     if parked and N > 1 and sim.config.arrived_repel and sim.arrived.any():
         t = np.minimum(t, parked_range(sim.pos, dirs, sim.arrived, 2 * sim.config.agent_radius, ray_range))
     return t
+
+
+def tangent_opening(
+    ranges: Array, d: Array, ray_range: float, jump: float = TANGENT_JUMP
+) -> tuple[Array, NDArray[np.bool_]]:
+    """TangentBug's first direction from a range scan ``(B, N, R)`` (m, rays at ``2 pi k / R`` from the goal
+    direction, ``d`` ``(B, N)`` m away): the unit direction in the goal frame ``(B, N, 2)`` of the first ray past
+    the obstacle's end, on the side whose end O minimises ``|O| + |goal - O|``; and where it applies ``(B, N)``: the
+    goal ray stops short of the goal and the two sides' costs differ (a tie is left to the policy)."""
+    R = ranges.shape[-1]
+    angles = 2 * math.pi * np.arange(R) / R
+    unit = np.stack([np.cos(angles), np.sin(angles)], axis=-1)
+    k = np.arange(1, R // 2 + 1)
+    costs, rays = [], []
+    for side in (k % R, (-k) % R):  # counter-clockwise (left), clockwise (right); both end at the back ray
+        before = np.concatenate([[0], side[:-1]])
+        r, r_before = ranges[..., side], ranges[..., before]
+        past = (r >= ray_range * (1 - 1e-6)) | (r - r_before > jump)
+        first = np.argmax(past, axis=-1)  # the first ray past the end; none: argmax gives 0
+        end_ray = before[first]
+        reach = np.take_along_axis(ranges, end_ray[..., None], axis=-1)[..., 0]
+        end = reach[..., None] * unit[end_ray]
+        cost = reach + np.hypot(d - end[..., 0], end[..., 1])
+        costs.append(np.where(past.any(axis=-1), cost, np.inf))
+        rays.append(side[first])
+    left = costs[0] < costs[1]
+    direction = unit[np.where(left, rays[0], rays[1])]
+    hidden = ranges[..., 0] < np.minimum(d, ray_range) * (1 - 1e-6)
+    # One side without an end beyond the scan leaves the other; a tie (or no end at all) is the policy's.
+    both = np.isfinite(costs[0]) & np.isfinite(costs[1])
+    gap = np.abs(np.where(both, costs[0], 0.0) - np.where(both, costs[1], 0.0))
+    found = np.where(both, gap > 1e-9, np.isfinite(costs[0]) | np.isfinite(costs[1]))
+    return direction, hidden & found
 
 
 def in_sight(sim: SwarmSim, d: Array, e: Array, ray_range: float, margin: float) -> NDArray[np.bool_]:
@@ -314,8 +361,14 @@ class ResidualObserver:
     def to_world(self, sim: SwarmSim, a: Array) -> Array:
         """Actions ``(B, N, 2)`` read in the goal frame, as world residuals within ``+-u_max`` per axis: the
         residual turned to the world, or with ``action = "path"`` the path rule on the normalised direction
-        (a zero direction is the goal's)."""
+        (a zero direction is the goal's; with ``opening = "tangent"``, in worlds at their start, ``tangent_opening``'s
+        where it applies)."""
         d, e, e_perp = goal_frame(sim.pos, sim.goal)
+        cfg = self.config
+        if cfg.opening == "tangent" and cfg.action == "path" and np.any(start := self.age == 0):
+            ranges = range_scan(sim, e, cfg.n_rays, cfg.ray_range, cfg.parked)
+            direction, use = tangent_opening(ranges, d, cfg.ray_range)
+            a = np.where((use & start[:, None])[..., None], direction, a)
         u = a[..., :1] * e + a[..., 1:] * e_perp
         if self.config.action == "path":
             u = direction_residual(sim, u, self.config.path_agree, self.config.path_push, zero=e)

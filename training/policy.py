@@ -209,14 +209,15 @@ def load(path: str | os.PathLike[str]) -> TrainedPolicy:
     lets the rays pass the parked agents (``observer.parked``). ``#path_agree=1`` acts a path-action model by
     the path rule with that cosine (``observer.path_agree``), ``#path_push=corner`` with that push
     (``observer.path_push``), ``#sight=0.5`` leaves the field alone where the goal is in sight with that margin (m,
-    ``observer.sight_margin``); the weights unchanged."""
+    ``observer.sight_margin``), ``#opening=tangent`` takes each episode's first direction by TangentBug's rule
+    (``observer.opening``); the weights unchanged."""
     path, *options = str(path).split("#")
     settings = dict(o.partition("=")[::2] for o in options)
-    unknown_options = sorted(set(settings) - {"blank", "path_agree", "path_push", "sight"})
+    unknown_options = sorted(set(settings) - {"blank", "path_agree", "path_push", "sight", "opening"})
     if unknown_options or any("=" not in o for o in options):
         raise ValueError(
-            f"{path}: unknown model option(s) {options}; known are #blank=..., #path_agree=..., #path_push=... and "
-            "#sight=..."
+            f"{path}: unknown model option(s) {options}; known are #blank=..., #path_agree=..., #path_push=..., "
+            "#sight=... and #opening=..."
         )
     if len(settings) < len(options):
         raise ValueError(f"{path}: a model option is given twice in {options}")
@@ -237,12 +238,13 @@ def load(path: str | os.PathLike[str]) -> TrainedPolicy:
         if blank:
             raise ValueError(f"{file}: #blank= needs a model trained with the residual observer")
         if archive.spec.action != "path":
-            if set(settings) & {"path_agree", "path_push", "sight"}:
+            if set(settings) & {"path_agree", "path_push", "sight", "opening"}:
                 raise ValueError(
-                    f"{file}: #path_agree= / #path_push= / #sight= need a path-action model; its action is 'residual'"
+                    f"{file}: #path_agree= / #path_push= / #sight= / #opening= need a path-action model; its action "
+                    "is 'residual'"
                 )
             return TrainedPolicy(model, name=str(path))
-        if observer_only := sorted(set(settings) & {"path_push", "sight"}):
+        if observer_only := sorted(set(settings) & {"path_push", "sight", "opening"}):
             raise ValueError(f"{file}: #{observer_only[0]}= is for a model on the residual observer")
         agree = _agree_option(settings, archive.spec.path_agree)
         name = str(path) if "path_agree" not in settings else f"{path} (path_agree {agree:g})"
@@ -268,6 +270,11 @@ def load(path: str | os.PathLike[str]) -> TrainedPolicy:
             raise ValueError(f"#sight= must be a number (m), got {settings['sight']!r}") from None
         policy.actor.config = observer = dataclasses.replace(observer, sight_margin=margin)
         policy.name = f"{policy.name} (sight {observer.sight_margin:g} m)"
+    if "opening" in settings:
+        if observer.action != "path":
+            raise ValueError(f"{file}: #opening= needs a path-action model; its action is {observer.action!r}")
+        policy.actor.config = observer = dataclasses.replace(observer, opening=settings["opening"])
+        policy.name = f"{policy.name} (opening {observer.opening})"
     if blank:
         names = tuple(blank.split("+"))
         hideable = observer.blank_names()

@@ -192,6 +192,14 @@ class SwarmVecEnv(SharedSlotsVecEnv):
         self.observer.config = dataclasses.replace(self.observer.config, path_agree=float(agree))
         return before
 
+    def set_opening(self, opening: str) -> str:
+        """Open every episode by ``opening`` (``observer.opening``) from now on; returns the one it replaces."""
+        if self.observer is None:
+            raise ValueError("set_opening needs the residual observer")
+        before = self.observer.config.opening
+        self.observer.config = dataclasses.replace(self.observer.config, opening=opening)
+        return before
+
     # -- seeding and resets ----------------------------------------------------------------------------
     def seed(self, seed: int | None = None) -> Sequence[int | None]:
         """Seed the next ``reset()``: world w's generator gets ``seed + w`` (fresh entropy for None)."""

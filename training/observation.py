@@ -365,7 +365,8 @@ class ResidualObserver:
         where it applies)."""
         d, e, e_perp = goal_frame(sim.pos, sim.goal)
         cfg = self.config
-        if cfg.opening == "tangent" and cfg.action == "path" and np.any(start := self.age == 0):
+        if cfg.opening == "tangent" and np.any(start := self.age == 0):
+            # The scan again, of every world, at the steps where one starts: once an episode in the suite.
             ranges = range_scan(sim, e, cfg.n_rays, cfg.ray_range, cfg.parked)
             direction, use = tangent_opening(ranges, d, cfg.ray_range)
             a = np.where((use & start[:, None])[..., None], direction, a)

@@ -60,6 +60,10 @@ def observer_of(model: Any) -> ObserverConfig | None:
     return None if settings is None else ObserverConfig(**settings)
 
 
+#: The model-path options that set the path rule or its opening: a path-action model's only.
+PATH_OPTIONS = ("path_agree", "path_push", "sight", "opening")
+
+
 class SimActor:
     """A residual-observer model acting on every agent of a ``SwarmSim`` (a ``baselines.policies.SimPolicy``):
     ``reset_sim(sim)`` after its reset, then ``act_sim(sim)`` once per step gives the residuals ``(B, N, 2)``
@@ -213,7 +217,7 @@ def load(path: str | os.PathLike[str]) -> TrainedPolicy:
     (``observer.opening``); the weights unchanged."""
     path, *options = str(path).split("#")
     settings = dict(o.partition("=")[::2] for o in options)
-    unknown_options = sorted(set(settings) - {"blank", "path_agree", "path_push", "sight", "opening"})
+    unknown_options = sorted(set(settings) - {"blank", *PATH_OPTIONS})
     if unknown_options or any("=" not in o for o in options):
         raise ValueError(
             f"{path}: unknown model option(s) {options}; known are #blank=..., #path_agree=..., #path_push=..., "
@@ -238,7 +242,7 @@ def load(path: str | os.PathLike[str]) -> TrainedPolicy:
         if blank:
             raise ValueError(f"{file}: #blank= needs a model trained with the residual observer")
         if archive.spec.action != "path":
-            if set(settings) & {"path_agree", "path_push", "sight", "opening"}:
+            if set(settings) & set(PATH_OPTIONS):
                 raise ValueError(
                     f"{file}: #path_agree= / #path_push= / #sight= / #opening= need a path-action model; its action "
                     "is 'residual'"
@@ -250,20 +254,16 @@ def load(path: str | os.PathLike[str]) -> TrainedPolicy:
         name = str(path) if "path_agree" not in settings else f"{path} (path_agree {agree:g})"
         return PathPolicy(model, name=name, agree=agree)
     policy = ObserverPolicy(model, name=str(path))
+    if (path_options := [o for o in PATH_OPTIONS if o in settings]) and observer.action != "path":
+        raise ValueError(f"{file}: #{path_options[0]}= needs a path-action model; its action is {observer.action!r}")
     if "path_agree" in settings:
-        if observer.action != "path":
-            raise ValueError(f"{file}: #path_agree= needs a path-action model; its action is {observer.action!r}")
         agree = _agree_option(settings, observer.path_agree)
         policy.actor.config = observer = dataclasses.replace(observer, path_agree=agree)
         policy.name = f"{path} (path_agree {agree:g})"
     if "path_push" in settings:
-        if observer.action != "path":
-            raise ValueError(f"{file}: #path_push= needs a path-action model; its action is {observer.action!r}")
         policy.actor.config = observer = dataclasses.replace(observer, path_push=settings["path_push"])
         policy.name = f"{policy.name} (path_push {observer.path_push})"
     if "sight" in settings:
-        if observer.action != "path":
-            raise ValueError(f"{file}: #sight= needs a path-action model; its action is {observer.action!r}")
         try:
             margin = float(settings["sight"])
         except ValueError:
@@ -271,8 +271,6 @@ def load(path: str | os.PathLike[str]) -> TrainedPolicy:
         policy.actor.config = observer = dataclasses.replace(observer, sight_margin=margin)
         policy.name = f"{policy.name} (sight {observer.sight_margin:g} m)"
     if "opening" in settings:
-        if observer.action != "path":
-            raise ValueError(f"{file}: #opening= needs a path-action model; its action is {observer.action!r}")
         policy.actor.config = observer = dataclasses.replace(observer, opening=settings["opening"])
         policy.name = f"{policy.name} (opening {observer.opening})"
     if blank:

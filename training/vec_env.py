@@ -188,16 +188,18 @@ class SwarmVecEnv(SharedSlotsVecEnv):
         if self.observer is None:
             before, self.path_agree = self.path_agree, float(agree)
             return before
-        before = self.observer.config.path_agree
-        self.observer.config = dataclasses.replace(self.observer.config, path_agree=float(agree))
-        return before
+        return self._swap_observer("path_agree", float(agree))
 
     def set_opening(self, opening: str) -> str:
         """Open every episode by ``opening`` (``observer.opening``) from now on; returns the one it replaces."""
         if self.observer is None:
             raise ValueError("set_opening needs the residual observer")
-        before = self.observer.config.opening
-        self.observer.config = dataclasses.replace(self.observer.config, opening=opening)
+        return self._swap_observer("opening", opening)
+
+    def _swap_observer(self, name: str, value: Any) -> Any:
+        """Set the observer's setting ``name`` to ``value``; returns the value it replaces."""
+        before = getattr(self.observer.config, name)
+        self.observer.config = dataclasses.replace(self.observer.config, **{name: value})
         return before
 
     # -- seeding and resets ----------------------------------------------------------------------------

@@ -292,6 +292,29 @@ def test_short_form_of_the_whole_suite_judges_every_row():
     assert three_d and all("refused" in r["results"]["cup"] for r in three_d)  # the shipped model is 2-D only
 
 
+def test_short_form_of_the_whole_suite_with_the_shipped_residual():
+    """The suite's short form (``--short``: 8 episodes a row) on the shipped 2-D residual, the sixth version: it frees
+    most of every 2-D trap row where the field alone frees none, arrives wherever the field alone always does,
+    never falls below the field on a registered 2-D scenario, and refuses the 3-D rows."""
+    import torch
+
+    torch.set_num_threads(1)
+    shipped = MODEL.parent / "mix_dagger_tangent"
+    res = suite.run_suite({"sixth": str(shipped)}, episodes=suite.SHORT_EPISODES, baselines=("zero",))
+    for row in res["rows"]:
+        name, zero, own = row["row"], row["results"]["zero"], row["results"]["sixth"]
+        if row["dim"] == 3:
+            assert "refused" in own, name
+            continue
+        if row["kind"] == "trap":
+            assert zero["success"] == 0.0 and own["success"] >= 0.75, (name, own["success"])
+        if zero["success"] == 1.0:
+            assert own["success"] == 1.0, name
+        if row["kind"] == "scenario":
+            assert own["success"] >= zero["success"], name
+        assert own["contacts"] <= zero["contacts"] + 1e-9, name
+
+
 def test_several_learned_policies_get_a_verdict_each_and_a_joint_table():
     res = suite.run_suite({"a": str(MODEL), "b": str(MODEL)}, suite.select_rows(["free"]), 2, baselines=("zero",))
     row = res["rows"][0]

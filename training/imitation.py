@@ -24,6 +24,7 @@ import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -309,16 +310,13 @@ def imitate(
         raise ValueError(
             "imitation.loss = 'mode' fits directions: it needs the observer's action = 'path' or env.action = 'path'"
         )
-    rollout_rule = cfg.rollout_path_agree is not None
-    if rollout_rule and not path_action:
+    if cfg.rollout_path_agree is not None and not path_action:
         raise ValueError(
             "imitation.rollout_path_agree sets the path rule: it needs the observer's action = 'path' or env.action = "
             "'path'"
         )
-    saved_rules: list[tuple[SwarmVecEnv, float]] = []  # (env, its own cosine) while the rollouts use another
     if cfg.rollout_opening is not None and not all(env.observer is not None for env in envs):
         raise ValueError("imitation.rollout_opening sets the observer's opening: it needs the residual observer")
-    saved_openings: list[tuple[SwarmVecEnv, str]] = []
     fresh = fresh_columns(envs) if cfg.fresh_start > 0 else None
     teachers = [Teacher(env, cfg.margin, cfg.replan_every, cfg.teacher, cfg.crop) for env in envs]
     openers: list[Teacher] = []
@@ -355,10 +353,12 @@ def imitate(
     # Drawn only when on, so that a run without it keeps the random stream (and the weights) of earlier versions.
     noise = rng.normal(0.0, cfg.action_noise * bound, (len(obs), data_y.shape[1])) if cfg.action_noise else 0.0
     rows: list[dict[str, Any]] = []
-    if rollout_rule:
-        saved_rules = [(env, env.set_path_agree(cfg.rollout_path_agree)) for env in envs]
+    # The rollouts' own path rule and opening, each setter giving back the env's to restore afterwards.
+    restores: list[Callable[[], Any]] = []
+    if cfg.rollout_path_agree is not None:
+        restores += [partial(env.set_path_agree, env.set_path_agree(cfg.rollout_path_agree)) for env in envs]
     if cfg.rollout_opening is not None:
-        saved_openings = [(env, env.set_opening(cfg.rollout_opening)) for env in envs]
+        restores += [partial(env.set_opening, env.set_opening(cfg.rollout_opening)) for env in envs]
     try:
         for it in range(cfg.iterations):
             t0 = time.perf_counter()
@@ -448,10 +448,8 @@ def imitate(
     finally:
         for t in teachers + openers:
             t.close()
-        for env, agree in saved_rules:  # PPO and the saved model act by the env's own
-            env.set_path_agree(agree)
-        for env, opening in saved_openings:
-            env.set_opening(opening)
+        for restore in restores:  # PPO and the saved model act by the env's own
+            restore()
     for r in range(cfg.value_rounds):
         t0 = time.perf_counter()
         obs, loss = _fit_value(model, venv, obs, cfg, rng)

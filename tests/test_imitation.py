@@ -138,6 +138,11 @@ def test_imitation_config_is_checked_and_named():
     assert tangent.env == dataclasses.replace(cancel.env, observer={**cancel.env.observer, "opening": "tangent"})
     assert tangent.imitation == dataclasses.replace(cancel.imitation, rollout_opening="policy")
     assert tangent.ppo == cancel.ppo and tangent.train == cancel.train and tangent.eval == cancel.eval
+    # The sight-gate variant of the sixth (measured, not shipped): its rollouts (so its weights), the gate on.
+    sight = train_config.load_config(configs / "mix_dagger_sight.toml")
+    assert sight.env == dataclasses.replace(tangent.env, observer={**tangent.env.observer, "sight_margin": 1.0})
+    assert sight.imitation == dataclasses.replace(tangent.imitation, rollout_sight_margin=0.0)
+    assert sight.ppo == tangent.ppo and sight.train == tangent.train and sight.eval == tangent.eval
     # The L-share variant of the fifth version: trap_L on tapf 12 -> 20 worlds, trap_C on tapf 16 -> 8.
     share = train_config.load_config(configs / "mix_dagger_path_cancel_l20c8.toml")
     worlds = {("trap_L", 12): 20, ("trap_C", 16): 8}

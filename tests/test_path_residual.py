@@ -251,6 +251,29 @@ def test_rollouts_with_the_policys_opening_train_the_weights_of_a_model_that_ope
         ImitationSection(teacher="shortest", rollout_opening="bug2")
 
 
+def test_rollouts_without_the_sight_gate_train_the_weights_of_a_model_that_has_none():
+    """``imitation.rollout_sight_margin``: an observer with the sight gate, rolled out without it, ends on the
+    weights of one that has none, bit for bit, and keeps its own gate afterwards; rolled out with its own gate,
+    the states and so the weights differ. Bad values and a model the gate cannot act on are refused by name."""
+    import torch as th
+
+    from training.imitation import ImitationSection
+
+    wide = dataclasses.replace(PATH, ray_range=12.0)
+    gated = dataclasses.replace(wide, sight_margin=1.0)
+    plain, _ = _imitated_weights(wide)
+    rolled, after = _imitated_weights(gated, rollout_sight_margin=0.0)
+    own, _ = _imitated_weights(gated)
+    assert after == gated
+    assert all(th.equal(plain[k], rolled[k]) for k in plain)
+    assert not all(th.equal(plain[k], own[k]) for k in plain)
+    for bad in (-1.0, "far"):
+        with pytest.raises(ValueError, match="imitation.rollout_sight_margin must be"):
+            ImitationSection(teacher="shortest", rollout_sight_margin=bad)
+    with pytest.raises(ValueError, match="rollout_sight_margin sets the observer's sight gate: it needs the residual"):
+        _imitated_weights(ObserverConfig(n_rays=8, ray_range=6.0), loss="mse", rollout_sight_margin=0.0)
+
+
 def test_the_shipped_fifth_version_is_the_fourths_weights_acted_by_the_rule_of_one():
     """``training/models/mix_dagger_path_cancel`` (rolled out by 0.85, saved with 1.0) holds the fourth version's
     weights bit for bit and acts by ``path_agree`` 1; ``#path_agree=`` still overrides it."""
@@ -647,3 +670,37 @@ def test_sight_margin_is_checked_and_a_saved_path_model_takes_it_as_an_option_wi
                           (f"{model.parent / 'mix_dagger'}#sight=1", "#sight= needs a path-action model")):  # fmt: skip
         with pytest.raises(ValueError, match=message):
             load(spec)
+
+
+def test_the_sight_gate_leaves_hpf_agents_resting_short_of_a_goal_the_walls_push_at():
+    """Why the sight gate is not shipped: on the training mixture's ``trap_U`` worlds with its hpf gains, the walls
+    still push at the goal, so the field's rest point lies ``|F(goal)| goal_core^2 / (2 k_att)`` short of it
+    (``swarm_env.fields.hpf``), beyond the 0.1 m tolerance. The shipped residual's path rule brings the agents in
+    across it; with ``#sight=1.0`` the field alone acts once the goal is in sight, and the agents rest at that
+    offset, in sight of the goal, never arriving."""
+    from pathlib import Path
+
+    from swarm_env.sim import SwarmSim
+    from training.evaluation import run_episodes
+    from training.families import make_family
+    from training.mixture import default_field_overrides
+    from training.observation import in_sight
+    from training.policy import load
+
+    cfg, sampler = make_family("trap_U", **default_field_overrides("hpf"))
+    seeds = list(range(16))
+    sixth = Path(__file__).resolve().parents[1] / "training" / "models" / "mix_dagger_tangent"
+    success = {}
+    for spec in (str(sixth), f"{sixth}#sight=1.0"):
+        sim = SwarmSim(cfg, len(seeds), sampler=sampler)
+        sim.reset(seeds)
+        success[spec] = run_episodes(sim, load(spec))["success"] > 0
+    p = sim.field.params
+    rest = np.linalg.norm(sim.field.force(sim.goal.copy(), sim.goal, geometry=sim._geometry()), axis=-1)
+    rest = rest[:, 0] * p.goal_core**2 / (2 * p.k_att)
+    d, e, _ = goal_frame(sim.pos, sim.goal)
+    short = ~success[f"{sixth}#sight=1.0"]
+    assert success[str(sixth)].sum() >= 12 and short.sum() >= 12, success
+    assert np.all(in_sight(sim, d, e, 12.0, 1.0)[short, 0])
+    np.testing.assert_allclose(d[short, 0], rest[short], atol=0.02)
+    assert np.all(rest[short] > cfg.goal_tolerance)

@@ -275,6 +275,47 @@ def test_skip_runs_the_seeds_after_the_first_ones(tmp_path):
 
 
 @pytest.mark.slow
+def test_a_movable_row_runs_its_own_layouts_on_hpf_and_the_others_are_left_out(tmp_path, capsys):
+    """``--field hpf`` (``suite_rows.on_field``, and ``ROW@hpf`` as a probe's row): the same seeds, starts, goals
+    and obstacles, the field and gains
+    of the training mixture's hpf components; a registered scenario, the 3-D row and ``inside_u`` (built on tapf's
+    attraction cap) cannot move and are left out, by name; a bad field and a selection with nothing movable are
+    refused with exit 2. On the held-out V traps the field alone frees a third at most, the shipped residual
+    most (200 seeds: 33.5 % against 96.5 %, ``training/models/suite/hpf/suite.md``)."""
+    from training.mixture import default_field_overrides
+
+    row = suite_rows.row_named("trap_v")
+    moved = suite_rows.on_field(row, "hpf")
+    assert moved.name == "trap_v@hpf" and moved.seeds(5) == row.seeds(5) and moved.kind == "trap"
+    assert suite_rows.on_field(row, "tapf") is row
+    assert suite_rows.row_named("trap_v@hpf").seeds(5) == row.seeds(5)  # the probes' --row takes it too
+    (cfg, sampler), (hcfg, hsampler) = row.build(), moved.build()
+    hpf = default_field_overrides("hpf")
+    assert (cfg.field, hcfg.field, hcfg.field_params) == ("tapf", "hpf", hpf["field_params"])
+    for seed in row.seeds(3):
+        a, b = sampler(np.random.default_rng(seed)), hsampler(np.random.default_rng(seed))
+        assert (a.starts, a.goals, a.obstacles) == (b.starts, b.goals, b.obstacles)
+        assert a.field == "tapf" and b.field == "hpf" and b.field_params == hpf["field_params"]
+    for name in ("inside_u", "trap3d_u", "scenario:hpf_point"):
+        with pytest.raises(ValueError, match=f"row '{name}' cannot run on another field"):
+            suite_rows.row_named(f"{name}@hpf")
+    with pytest.raises(ValueError, match="field must be one of"):
+        suite_rows.on_field(row, "nf")
+    assert suite.main(["--field", "nf", "--rows", "free", "--out", str(tmp_path / "a")]) == 2
+    assert "--field must be one of" in capsys.readouterr().err
+    assert suite.main(["--field", "hpf", "--rows", "scenario:*", "--out", str(tmp_path / "b")]) == 2
+    assert "none of the selected rows can run on it" in capsys.readouterr().err
+    shipped = str(MODEL.parent / "mix_dagger_tangent")
+    argv = ["--field", "hpf", "--rows", "trap_v", "--rows", "inside_u", "--policy", f"sixth={shipped}",
+            "--baselines", "zero", "--episodes", "16", "--out", str(tmp_path / "c")]  # fmt: skip
+    assert suite.main(argv) == 0
+    assert "left out 1 rows that cannot move: inside_u" in capsys.readouterr().err
+    (only,) = json.loads((tmp_path / "c" / "suite.json").read_text())["rows"]
+    assert only["row"] == "trap_v@hpf", only["row"]
+    zero, sixth = only["results"]["zero"]["success"], only["results"]["sixth"]["success"]
+    assert zero <= 0.5 and sixth >= 0.8, (zero, sixth)
+
+
 def test_short_form_of_the_whole_suite_judges_every_row():
     """CI's short form of ``python -m training.suite``: every row, the shipped model against zero."""
     import torch

@@ -140,6 +140,11 @@ class ImitationSection:
     #: saved with its own. Unset: its own. As with ``rollout_path_agree``, only the states visited depend on it;
     #: ``policy`` rolls out a model that opens by TangentBug's rule as one that does not, so on the same weights.
     rollout_opening: str | None = None
+    #: With the residual observer and path actions: the rollouts' sight gate (``observer.sight_margin``, m; 0 off);
+    #: the model is saved with its own. Unset: its own. As with ``rollout_opening``, only the states visited
+    #: depend on it: 0 rolls out a model that leaves the field alone where the goal is in clear sight as one that
+    #: does not, so on the same weights (``mix_dagger_sight.toml``; README, "The sixth version").
+    rollout_sight_margin: float | None = None
     #: The share (0-1) of each fitted batch whose observations show the velocity and history blocks as at an
     #: episode's start (zero: no motion yet, no history lived), their labels kept: the teacher's label depends on
     #: the world, not on the agent's past. A student that leans on its own past motion (the copycat problem,
@@ -183,6 +188,9 @@ class ImitationSection:
             object.__setattr__(self, "rollout_path_agree", float(self.rollout_path_agree))
         if self.rollout_opening is not None:
             require_choice("imitation.rollout_opening", self.rollout_opening, OPENINGS)
+        if self.rollout_sight_margin is not None:
+            require_positive("imitation.rollout_sight_margin", self.rollout_sight_margin, allow_zero=True)
+            object.__setattr__(self, "rollout_sight_margin", float(self.rollout_sight_margin))
         require_int("imitation.replan_every", self.replan_every, minimum=0)
         require_positive("imitation.crop", self.crop, allow_zero=True)
         require_positive("imitation.action_noise", self.action_noise, allow_zero=True)
@@ -317,6 +325,11 @@ def imitate(
         )
     if cfg.rollout_opening is not None and not all(env.observer is not None for env in envs):
         raise ValueError("imitation.rollout_opening sets the observer's opening: it needs the residual observer")
+    if cfg.rollout_sight_margin is not None and not (path_action and all(env.observer is not None for env in envs)):
+        raise ValueError(
+            "imitation.rollout_sight_margin sets the observer's sight gate: it needs the residual observer with "
+            "action = 'path'"
+        )
     fresh = fresh_columns(envs) if cfg.fresh_start > 0 else None
     teachers = [Teacher(env, cfg.margin, cfg.replan_every, cfg.teacher, cfg.crop) for env in envs]
     openers: list[Teacher] = []
@@ -353,12 +366,14 @@ def imitate(
     # Drawn only when on, so that a run without it keeps the random stream (and the weights) of earlier versions.
     noise = rng.normal(0.0, cfg.action_noise * bound, (len(obs), data_y.shape[1])) if cfg.action_noise else 0.0
     rows: list[dict[str, Any]] = []
-    # The rollouts' own path rule and opening, each setter giving back the env's to restore afterwards.
+    # The rollouts' own path rule, opening and sight gate, each setter giving back the env's to restore afterwards.
     restores: list[Callable[[], Any]] = []
     if cfg.rollout_path_agree is not None:
         restores += [partial(env.set_path_agree, env.set_path_agree(cfg.rollout_path_agree)) for env in envs]
     if cfg.rollout_opening is not None:
         restores += [partial(env.set_opening, env.set_opening(cfg.rollout_opening)) for env in envs]
+    if cfg.rollout_sight_margin is not None:
+        restores += [partial(env.set_sight_margin, env.set_sight_margin(cfg.rollout_sight_margin)) for env in envs]
     try:
         for it in range(cfg.iterations):
             t0 = time.perf_counter()

@@ -4,8 +4,10 @@
 baselines and each ``--policy``, and writes ``suite.md`` (the tables and a PASS/FAIL verdict per row and
 learned policy), ``suite.json`` (everything, with the verdicts' checks) and ``suite.csv`` (one line per
 episode). ``--short`` runs a few episodes per row; ``--skip K`` leaves out each row's first K seeds (fresh
-seeds after a choice made on the first ones); ``--render DIR`` writes ``suite.md`` again from ``DIR/suite.json``.
-CI runs a short form through ``tests/test_suite.py``.
+seeds after a choice made on the first ones); ``--field hpf`` runs the generated 2-D rows' layouts on the other
+base field of the training mixture (``training.suite_rows.on_field``: the same seeds, rows named ``ROW@hpf``;
+the registered scenarios, the 3-D row and the rows built on tapf's attraction cap are left out); ``--render DIR``
+writes ``suite.md`` again from ``DIR/suite.json``. CI runs a short form through ``tests/test_suite.py``.
 
 Rows (``ROWS``; ``--list`` prints them): held-out trap families drawn by ``training.heldout`` (a generator
 apart from ``training.families``), the training ``cup`` family stretched past its ranges, open layouts
@@ -57,7 +59,7 @@ from swarm_env.sim import LayoutSampler, SwarmSim
 from training import evaluation
 from training.fastest_path import FOLLOWERS
 from training.suite_report import command_meta, pct, render_markdown, verdict_counts, write_outputs
-from training.suite_rows import ROWS, SUITE_SEED_LOW, Row, select_rows
+from training.suite_rows import ROW_FIELDS, ROWS, SUITE_SEED_LOW, Row, on_field, select_rows
 
 Array = NDArray[np.float64]
 
@@ -359,6 +361,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--short", action="store_true", help=f"the CI form: {SHORT_EPISODES} episodes per row")
     p.add_argument("--rows", action="append", default=[], metavar="PATTERN", help="only rows matching (repeatable)")
     p.add_argument(
+        "--field",
+        default="tapf",
+        help=f"the base field of the generated 2-D rows, one of {', '.join(ROW_FIELDS)} (default tapf, their own); "
+        "the rows that cannot move are left out",
+    )
+    p.add_argument(
         "--baselines",
         default=",".join(DEFAULT_BASELINES),
         help=f"comma-separated baselines among {','.join(BASELINES)} (zero always runs)",
@@ -390,6 +398,22 @@ def parse_policies(specs: Sequence[str]) -> dict[str, str]:
             raise ValueError(f"--policy label {label!r} given twice; label them as LABEL=PATH")
         out[label] = path
     return out
+
+
+def rows_on_field(rows: Sequence[Row], field: str, say: Callable[[str], None] | None = None) -> list[Row]:
+    """The selected ``rows`` on the base ``field`` (``on_field``): those that cannot move are left out (and named
+    to ``say``); none left raises."""
+    if field not in ROW_FIELDS:
+        raise ValueError(f"--field must be one of {list(ROW_FIELDS)}, got {field!r}")
+    if field == "tapf":
+        return list(rows)
+    moved = [on_field(r, field) for r in rows if r.movable]
+    if not moved:
+        raise ValueError(f"--field {field}: none of the selected rows can run on it; the generated 2-D rows can")
+    left = [r.name for r in rows if not r.movable]
+    if left and say:
+        say(f"--field {field}: left out {len(left)} rows that cannot move: {', '.join(left)}")
+    return moved
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -432,7 +456,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         baselines = [b for b in args.baselines.split(",") if b]
         t0 = time.perf_counter()
         say = None if args.no_progress else (lambda s: print(s, file=sys.stderr, flush=True))
-        res = run_suite(policies, select_rows(args.rows), episodes, baselines, progress=say, skip=args.skip)
+        rows = rows_on_field(select_rows(args.rows), args.field, say)
+        res = run_suite(policies, rows, episodes, baselines, progress=say, skip=args.skip)
         res["policies"] = dict(specs)
         res["spread"] = spread
         meta = {**command_meta("training.suite", argv, t0), "machine": machine_info(), "seed_low": SUITE_SEED_LOW}

@@ -36,6 +36,9 @@ class Row:
     build: Callable[[], tuple[ScenarioConfig, LayoutSampler | None]]
     dim: int = 2
     block: int | None = None  # the row's block of a million seeds; None: from its name (``_with_blocks``)
+    #: Whether ``on_field`` may run its layouts on another base field: a generated 2-D row on tapf whose meaning
+    #: does not rest on tapf's own parameters (``inside_u``'s attraction cap does).
+    movable: bool = False
 
     def __post_init__(self) -> None:
         if self.kind not in ROW_KINDS:
@@ -50,6 +53,37 @@ class Row:
         block = _name_block(self.name) if self.block is None else self.block
         start = SUITE_SEED_LOW + block * BLOCK_SEEDS + skip
         return list(range(start, start + episodes))
+
+
+#: The base fields ``on_field`` runs a movable row on: its own (tapf), or hpf with the training mixture's gains.
+ROW_FIELDS = ("tapf", "hpf")
+
+
+def on_field(row: Row, field: str) -> Row:
+    """``row`` on the base ``field`` (``ROW_FIELDS``): the same seeds and layouts, the field and its gains those of
+    the training mixture's ``field`` components (``training.mixture.default_field_overrides``); ``tapf``: the row
+    itself. A row that is not ``movable`` raises."""
+    if field not in ROW_FIELDS:
+        raise ValueError(f"field must be one of {ROW_FIELDS}, got {field!r}")
+    if field == "tapf":
+        return row
+    if not row.movable:
+        raise ValueError(f"row {row.name!r} cannot run on another field: only the generated 2-D rows on tapf can")
+    from training.mixture import default_field_overrides
+
+    over = default_field_overrides(field)
+    build = row.build
+
+    def moved() -> tuple[ScenarioConfig, LayoutSampler | None]:
+        cfg, sampler = build()
+        if sampler is None:
+            return cfg.replace(**over), None
+        return cfg.replace(**over), lambda rng: sampler(rng).replace(**over)
+
+    block = _name_block(row.name) if row.block is None else row.block
+    return dataclasses.replace(
+        row, name=f"{row.name}@{field}", description=f"{row.description}; on {field}", build=moved, block=block
+    )
 
 
 def trap_base() -> ScenarioConfig:
@@ -93,6 +127,7 @@ def _rows() -> list[Row]:
             "trap",
             f"{what}; inner width {w} m, any orientation, start 2-10 m before the mouth",
             lambda s=s, w=w: _sampled(TrapLayout(trap_base(), s, width=w, approach=(2.0, 10.0))),
+            movable=True,
         )
         for s, what, w in (
             ("u", "U of three boxes", (1.0, 8.0)),
@@ -115,38 +150,58 @@ def _rows() -> list[Row]:
             "u_max along the trap's axis no residual gets out (see `shortest`)",
             lambda: _sampled(TrapLayout(trap_base(), "u", **INSIDE)),
         ),
-        Row("cup_train", "trap", "the training `cup` family itself (held-out seeds)", _family()),
+        Row("cup_train", "trap", "the training `cup` family itself (held-out seeds)", _family(), movable=True),
         *[
-            Row(f"cup_wide{w}", "trap", f"`cup` with inner width {w} m (training: 2.5-4.5)", _family(width=(w, w)))
+            Row(
+                f"cup_wide{w}",
+                "trap",
+                f"`cup` with inner width {w} m (training: 2.5-4.5)",
+                _family(width=(w, w)),
+                movable=True,
+            )
             for w in (5, 6, 7)
         ],
         Row(
-            "cup_short", "trap", "`cup` with start-goal distance 9-11 m (training: 12-15)", _family(length=(9.0, 11.0))
+            "cup_short",
+            "trap",
+            "`cup` with start-goal distance 9-11 m (training: 12-15)",
+            _family(length=(9.0, 11.0)),
+            movable=True,
         ),
         Row(
             "cup_umax1",
             "trap",
             "`cup` with u_max = 1.0, the library's default (training: 1.5)",
             _family({"u_max": 1.0}),
+            movable=True,
         ),
         Row(
             "clutter",
             "open",
             "8 circles of radius 0.3-0.9 m, at least 1.5 m apart: the field alone arrives",
             lambda: _sampled(ClutterLayout(trap_base(), 8, 0, gap=1.5)),
+            movable=True,
         ),
-        Row("free", "open", "no obstacles, start-goal 10-16 m", lambda: _sampled(ClutterLayout(trap_base(), 0, 0))),
+        Row(
+            "free",
+            "open",
+            "no obstacles, start-goal 10-16 m",
+            lambda: _sampled(ClutterLayout(trap_base(), 0, 0)),
+            movable=True,
+        ),
         Row(
             "swarm8_u",
             "crowd8",
             "8 agents on a 0.7 m grid before a training-size U, a goal each on a line behind it, 1 m apart",
             _swarm(8, 0.7, 1.0, 1),
+            movable=True,
         ),
         Row(
             "swarm64_u",
             "crowd64",
             "64 agents on a 0.6 m grid before a training-size U, goals on a 1 m grid, 8 x 8",
             _swarm(64, 0.6, 1.0, None),
+            movable=True,
         ),
         Row("trap3d_u", "trap", "3-D cup of five boxes, axis along a random coordinate direction", _trap3d, dim=3),
     ]
@@ -191,7 +246,11 @@ def row_names() -> list[str]:
 
 
 def row_named(name: str) -> Row:
-    """The suite row called ``name``; a ValueError listing the rows otherwise (the probes' ``--row``)."""
+    """The suite row called ``name``, or ``ROW@FIELD`` for a movable row on another base field (``on_field``); a
+    ValueError listing the rows otherwise (the probes' ``--row``)."""
+    if "@" in name:
+        base, _, field = name.partition("@")
+        return on_field(row_named(base), field)
     for row in ROWS:
         if row.name == name:
             return row

@@ -196,6 +196,13 @@ class SwarmVecEnv(SharedSlotsVecEnv):
             raise ValueError("set_opening needs the residual observer")
         return self._swap_observer("opening", opening)
 
+    def set_sight_margin(self, margin: float) -> float:
+        """Gate the residual by ``margin`` (m, ``observer.sight_margin``; 0 off) from now on; returns the one it
+        replaces."""
+        if self.observer is None or not self.path_action:
+            raise ValueError("set_sight_margin needs the residual observer with action = 'path'")
+        return self._swap_observer("sight_margin", float(margin))
+
     def _swap_observer(self, name: str, value: Any) -> Any:
         """Set the observer's setting ``name`` to ``value``; returns the value it replaces."""
         before = getattr(self.observer.config, name)

@@ -56,6 +56,7 @@ from baselines.records import machine_info
 from swarm_env.config import ScenarioConfig
 from swarm_env.fileio import atomic_write_text, check_output_folder
 from swarm_env.sim import LayoutSampler, SwarmSim
+from swarm_env.validation import require_choice
 from training import evaluation
 from training.fastest_path import FOLLOWERS
 from training.suite_report import command_meta, pct, render_markdown, verdict_counts, write_outputs
@@ -403,8 +404,7 @@ def parse_policies(specs: Sequence[str]) -> dict[str, str]:
 def rows_on_field(rows: Sequence[Row], field: str, say: Callable[[str], None] | None = None) -> list[Row]:
     """The selected ``rows`` on the base ``field`` (``on_field``): those that cannot move are left out (and named
     to ``say``); none left raises."""
-    if field not in ROW_FIELDS:
-        raise ValueError(f"--field must be one of {list(ROW_FIELDS)}, got {field!r}")
+    require_choice("--field", field, ROW_FIELDS)
     if field == "tapf":
         return list(rows)
     moved = [on_field(r, field) for r in rows if r.movable]

@@ -14,6 +14,7 @@ import numpy as np
 from swarm_env.config import ScenarioConfig
 from swarm_env.scenarios import get_scenario, scenario_names
 from swarm_env.sim import LayoutSampler
+from swarm_env.validation import require_choice
 from training.families import TRAP_BASE, make_family
 from training.heldout import ClutterLayout, SwarmTrapLayout, Trap3DLayout, TrapLayout
 
@@ -63,8 +64,7 @@ def on_field(row: Row, field: str) -> Row:
     """``row`` on the base ``field`` (``ROW_FIELDS``): the same seeds and layouts, the field and its gains those of
     the training mixture's ``field`` components (``training.mixture.default_field_overrides``); ``tapf``: the row
     itself. A row that is not ``movable`` raises."""
-    if field not in ROW_FIELDS:
-        raise ValueError(f"field must be one of {ROW_FIELDS}, got {field!r}")
+    require_choice("field", field, ROW_FIELDS)
     if field == "tapf":
         return row
     if not row.movable:

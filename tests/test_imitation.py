@@ -143,6 +143,10 @@ def test_imitation_config_is_checked_and_named():
     assert sight.env == dataclasses.replace(tangent.env, observer={**tangent.env.observer, "sight_margin": 1.0})
     assert sight.imitation == dataclasses.replace(tangent.imitation, rollout_sight_margin=0.0)
     assert sight.ppo == tangent.ppo and sight.train == tangent.train and sight.eval == tangent.eval
+    # The sixth with the teacher's margin 0.3 (measured, not shipped): new labels, so new weights.
+    margin = train_config.load_config(configs / "mix_dagger_margin03.toml")
+    assert margin.env == tangent.env and margin.imitation == dataclasses.replace(tangent.imitation, margin=0.3)
+    assert margin.ppo == tangent.ppo and margin.train == tangent.train and margin.eval == tangent.eval
     # The L-share variant of the fifth version: trap_L on tapf 12 -> 20 worlds, trap_C on tapf 16 -> 8.
     share = train_config.load_config(configs / "mix_dagger_path_cancel_l20c8.toml")
     worlds = {("trap_L", 12): 20, ("trap_C", 16): 8}

@@ -368,12 +368,14 @@ def imitate(
     rows: list[dict[str, Any]] = []
     # The rollouts' own path rule, opening and sight gate, each setter giving back the env's to restore afterwards.
     restores: list[Callable[[], Any]] = []
-    if cfg.rollout_path_agree is not None:
-        restores += [partial(env.set_path_agree, env.set_path_agree(cfg.rollout_path_agree)) for env in envs]
-    if cfg.rollout_opening is not None:
-        restores += [partial(env.set_opening, env.set_opening(cfg.rollout_opening)) for env in envs]
-    if cfg.rollout_sight_margin is not None:
-        restores += [partial(env.set_sight_margin, env.set_sight_margin(cfg.rollout_sight_margin)) for env in envs]
+    rollout_settings = (
+        ("set_path_agree", cfg.rollout_path_agree),
+        ("set_opening", cfg.rollout_opening),
+        ("set_sight_margin", cfg.rollout_sight_margin),
+    )
+    for setter, value in rollout_settings:
+        if value is not None:
+            restores += [partial(getattr(env, setter), getattr(env, setter)(value)) for env in envs]
     try:
         for it in range(cfg.iterations):
             t0 = time.perf_counter()

@@ -57,6 +57,44 @@ def test_clutter_leaves_the_field_alone_arriving_and_swarms_keep_their_counts():
         assert gaps.min() > 0.5  # a lattice of 1 m spacing, jittered by at most 0.15 m per axis
 
 
+def test_edge_parking_worlds_hold_part_of_the_swarm_that_the_teacher_parks():
+    """swarm_edge (seed 000 case B's parking rule): eight agents from random bearings, some from one side, a
+    target area's edge as goal, two circles between; the field alone leaves agents standing in 12 worlds where
+    the shortest-path teacher (a map to each agent's sliding point of the edge) parks nearly all of them. The
+    geodesic progress there is towards the area's boundary: in free space, the distance to the box."""
+    from training.shortest_path import ShortestPathFollower
+    from training.vec_env import SwarmVecEnv
+
+    cfg, sampler = families.make_family("swarm_edge")
+    layouts = [sampler(np.random.default_rng(seed)) for seed in range(12)]
+    for layout in layouts:
+        starts, area = np.asarray(layout.starts), layout.target_area
+        assert layout.n_agents == 8 and len(layout.obstacles) == 2 and area is not None and area.mode == "edge"
+        gaps = np.linalg.norm(starts[:, None] - starts[None], axis=-1) + np.eye(8) * 99
+        assert gaps.min() >= 1.0 and np.all(np.abs(starts - area.center).max(axis=1) > area.half_extents[0] + 1)
+    arrived = {}
+    for name, policy in (("zero", None), ("shortest", ShortestPathFollower(replan_every=0))):
+        sim = SwarmSim(cfg, 12, sampler=sampler)
+        sim.reset(list(range(12)))
+        if policy is not None:
+            policy.reset_sim(sim)
+        for _ in range(cfg.horizon):
+            u = np.zeros(sim.pos.shape) if policy is None else policy.act_sim(sim)
+            sim.step(np.clip(u, -cfg.u_max, cfg.u_max))
+        arrived[name] = sim.arrived.mean()
+    assert arrived["zero"] < 0.95 and arrived["shortest"] >= 0.98, arrived
+    free, _ = families.make_family("swarm_edge", {"n_circles": 0})
+    env = SwarmVecEnv(free, 1, sampler=families.make_family("swarm_edge", {"n_circles": 0})[1], progress="geodesic")
+    env.seed(3)
+    env.reset()
+    c, h = env.sim.area_center[0], env.sim.area_half[0]
+    box = np.linalg.norm(np.maximum(np.abs(env.sim.pos[0] - c) - h, 0.0), axis=-1)
+    # An 8-connected grid's paths are up to 8.2 % longer than the straight line off its axes and diagonals.
+    assert np.all(env._geo_prev[0] >= box - 0.25) and np.all(env._geo_prev[0] <= 1.083 * box + 0.25)
+    with pytest.raises(ValueError, match="ring"):
+        families.make_family("swarm_edge", {"ring": (4.0, 9.0)})
+
+
 def test_new_family_parameters_are_checked():
     with pytest.raises(ValueError, match="shape"):
         families.make_family("trap_U", {"shape": "Z"})

@@ -147,6 +147,16 @@ def test_imitation_config_is_checked_and_named():
     margin = train_config.load_config(configs / "mix_dagger_margin03.toml")
     assert margin.env == tangent.env and margin.imitation == dataclasses.replace(tangent.imitation, margin=0.3)
     assert margin.ppo == tangent.ppo and margin.train == tangent.train and margin.eval == tangent.eval
+    # The sixth with a ninth family, agents parking on an area's edge: its own labels, so new weights.
+    edge = train_config.load_config(configs / "mix_dagger_edge.toml")
+    parking = {"family": "swarm_edge", "n_worlds": 4, "splits": 2, "overrides": {"reward": {"effort": 0.05}}}
+    assert [dict(c) for c in edge.env.mixture] == [dict(c) for c in tangent.env.mixture] + [parking]
+    assert edge.env == dataclasses.replace(tangent.env, mixture=edge.env.mixture)
+    assert edge.imitation == tangent.imitation and edge.ppo == tangent.ppo and edge.train == tangent.train
+    # ... and with rays that stop at parked agents, which the teacher plans round.
+    seen = train_config.load_config(configs / "mix_dagger_edge_parked.toml")
+    assert seen.env == dataclasses.replace(edge.env, observer={**edge.env.observer, "parked": True})
+    assert seen.imitation == edge.imitation and seen.ppo == edge.ppo and seen.train == edge.train
     # The L-share variant of the fifth version: trap_L on tapf 12 -> 20 worlds, trap_C on tapf 16 -> 8.
     share = train_config.load_config(configs / "mix_dagger_path_cancel_l20c8.toml")
     worlds = {("trap_L", 12): 20, ("trap_C", 16): 8}

@@ -135,6 +135,28 @@ def test_batched_and_per_agent_faces_give_the_same_run():
     np.testing.assert_array_equal(runs[0], runs[1])
 
 
+def test_shortest_path_parks_the_seeds_edge_case_round_the_parked_agents():
+    """edge_parking (seed 000 case B): each agent's map leads to its own sliding point of the area's edge and
+    round the agents parked there; all eight park, the swarm's path within 5 % of the field alone's (which
+    parks them all too)."""
+    cfg = get_scenario("edge_parking")
+    lengths = {}
+    for name, policy in (("zero", None), ("shortest", ShortestPathFollower())):
+        sim = SwarmSim(cfg, 1)
+        sim.reset([0])
+        if policy is not None:
+            policy.reset_sim(sim)
+        length = 0.0
+        for _ in range(cfg.horizon):
+            before = sim.pos.copy()
+            u = np.zeros(sim.pos.shape) if policy is None else policy.act_sim(sim)
+            sim.step(np.clip(u, -cfg.u_max, cfg.u_max))
+            length += float(np.linalg.norm(sim.pos - before, axis=-1).sum())
+        assert sim.arrived.all(), name
+        lengths[name] = length
+    assert lengths["shortest"] <= 1.05 * lengths["zero"], lengths
+
+
 def test_shortest_path_refuses_moving_goals_and_works_in_3d():
     with pytest.raises(ValueError, match="static goals"):
         suite.rollout(get_scenario("moving_target"), None, [0], ShortestPathFollower())

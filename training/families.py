@@ -13,6 +13,7 @@ dynamics, field, reward) comes from the family's base scenario, which a training
 | ``clutter`` | 1 | 6 | circles and boxes scattered round the start-goal line, none near either end | mostly none |
 | ``swarm_own`` | 8 | 3 walls | a lattice of agents before a U trap, a goal each on a lattice past it | stalls inside |
 | ``swarm_shared`` | 8 | 3 walls | the same agents sharing one target area past the trap | stalls inside |
+| ``swarm_edge`` | 8 | 2 circles | agents from random bearings parking on a target area's edge (000 B) | mostly none |
 | ``cup3d`` | 1 | 5 boxes | a 3-D cup between start and goal, its axis along x, y or z | stalls at the bottom |
 | ``swarm3d`` | 8 | 5 boxes | a lattice across the axis before a 3-D cup, a goal each past it | stalls inside |
 | ``clutter3d`` | 6 | 2 spheres, 2 boxes | a lattice crossing open 3-D clutter, a goal each | mostly none |
@@ -417,6 +418,63 @@ class SwarmTrapFamily:
 
 
 @dataclass(frozen=True)
+class EdgeParkingFamily:
+    """``n_agents`` starting ``ring`` m from a target area of half side in ``half`` (m), on random bearings (so
+    that several come from one side), parking on its edge (mode ``edge``: each aims at the closest free point
+    of the boundary, ``swarm_env.perimeter``) past ``n_circles`` circles of radius in ``radius``; parked agents
+    stay as obstacles (the base's ``arrived_repel``). Starts keep ``spacing`` m from each other and 1 m from
+    the circles' surfaces."""
+
+    base: ScenarioConfig
+    n_agents: int = 8
+    half: tuple[float, float] = (1.0, 2.5)
+    ring: tuple[float, float] = (8.0, 13.0)
+    n_circles: int = 2
+    radius: tuple[float, float] = (0.8, 1.5)
+    spacing: float = 1.0
+
+    def __post_init__(self) -> None:
+        require_int("n_agents", self.n_agents)
+        require_int("n_circles", self.n_circles, minimum=0)
+        for name in ("half", "ring", "radius"):
+            _check_range(name, getattr(self, name))
+        require_positive("spacing", self.spacing)
+        if self.ring[0] <= math.sqrt(2) * self.half[1] + 2 * self.radius[1] + 1.0:
+            raise ValueError(
+                f"ring must start beyond the area's corner and a circle: ring[0] > sqrt(2) half[1] + "
+                f"2 radius[1] + 1 = {math.sqrt(2) * self.half[1] + 2 * self.radius[1] + 1.0:g}, got {self.ring[0]!r}"
+            )
+
+    def __call__(self, rng: np.random.Generator) -> ScenarioConfig:
+        low, high = np.asarray(self.base.domain_low, float), np.asarray(self.base.domain_high, float)
+        centre = 0.5 * (low + high) + rng.uniform(-1.5, 1.5, 2)
+        half = float(rng.uniform(*self.half))
+        circles = []
+        for _ in range(self.n_circles):  # between the area's corner and the ring
+            r = float(rng.uniform(*self.radius))
+            d = float(rng.uniform(math.sqrt(2) * half + r + 0.5, self.ring[0] - r - 0.5))
+            circles.append((centre + d * _unit(float(rng.uniform(0.0, 2 * math.pi))), r))
+        starts: list[np.ndarray] = []
+        for _ in range(1000 * self.n_agents):
+            if len(starts) == self.n_agents:
+                break
+            p = centre + float(rng.uniform(*self.ring)) * _unit(float(rng.uniform(0.0, 2 * math.pi)))
+            inside = bool(np.all(p >= low + 0.5) and np.all(p <= high - 0.5))
+            clear = all(np.hypot(*(p - c)) > r + 1.0 for c, r in circles)
+            if inside and clear and all(np.hypot(*(p - q)) >= self.spacing for q in starts):
+                starts.append(p)
+        if len(starts) < self.n_agents:
+            raise ValueError(
+                f"swarm_edge: {self.n_agents} starts {self.spacing:g} m apart do not fit on the ring {self.ring}"
+            )
+        area = TargetArea(center=tuple(centre), half_extents=(half, half), mode="edge")
+        obstacles = tuple(ObstacleSpec("circle", center=tuple(c), radius=r) for c, r in circles)
+        return self.base.replace(
+            name="swarm_edge", starts=tuple(map(tuple, starts)), goals=(), target_area=area, obstacles=obstacles
+        )
+
+
+@dataclass(frozen=True)
 class Cup3DFamily:
     """A 3-D cup of five axis-aligned boxes (a bottom and four sides) between start and goal, its axis along
     a random one of the six coordinate directions and its mouth towards the start. ``width``/``depth`` are
@@ -648,6 +706,21 @@ FAMILIES: dict[str, FamilySpec] = {
         {**WIDE_BASE, "name": "swarm_shared", "agent_radius": 0.15, "agent_repulsion": 0.5, "goal_tolerance": 0.2},
         "eight agents sharing one target area behind a U trap",
         {"shared": True},
+    ),
+    # Seed 000 case B's dynamics (edge_parking): agents of radius 0.2 parking round an area's edge.
+    "swarm_edge": FamilySpec(
+        EdgeParkingFamily,
+        {
+            **WIDE_BASE,
+            "name": "swarm_edge",
+            "field_params": {"k_att": 0.5, "k_rep": 1.0, "d0": 1.5, "att_cap": 2.0},
+            "agent_radius": 0.2,
+            "agent_repulsion": 0.5,
+            "agent_influence": 0.5,
+            "goal_tolerance": 0.2,
+            "arrived_repel": True,
+        },
+        "eight agents from random bearings parking on a target area's edge past two circles",
     ),
 }
 

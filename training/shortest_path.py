@@ -13,12 +13,14 @@ path; where that clipped drift would not advance along ``s``, the residual is th
 what a residual of the same ``u_max`` can reach (a reference, not a proof of optimality); it is no local
 controller.
 
-A target area is a goal as a whole (the map measures the distance to the area, which an agent reaches on
-entering it). Agents parked with ``arrived_repel`` (in an area, or at their own point goals) are obstacles
-of the map: an area's map is rebuilt on every arrival, the point-goal maps of the agents still moving at
-most every ``replan_every`` steps, and a straight segment that passes a parked agent is not in sight.
-Static goals only (point goals or a target area's centre): a moving target or an area's edges raise
-``ValueError``, and the suite reports the policy as refused there.
+A target area of mode ``center`` is a goal as a whole (the map measures the distance to the area, which an
+agent reaches on entering it). An area of mode ``edge`` gives each agent a point of its boundary that slides
+as it moves and jumps along the perimeter when a parked agent takes it (``swarm_env.perimeter``): there each
+agent has a map to its own point, rebuilt when that point has moved ``regoal`` m since the map was built.
+Agents parked with ``arrived_repel`` (in an area, on its edge, or at their own point goals) are obstacles of
+the map: an area's maps are rebuilt on every arrival, the point-goal maps of the agents still moving at most
+every ``replan_every`` steps, and a straight segment that passes a parked agent is not in sight. A moving
+target raises ``ValueError``, and the suite reports the policy as refused there.
 """
 
 from __future__ import annotations
@@ -59,6 +61,7 @@ class ShortestPathFollower:
             (1: always cancelled, the earlier rule).
         replan_every: with point goals, the fewest steps between two rebuilds of a world's maps round its
             newly parked agents (0: never, the first version's rule: parked agents are left to the field).
+        regoal: on an area's edge, how far (m) an agent's boundary point moves before its world's maps are rebuilt.
         crop: 0 plans each world's maps on the whole domain; above 0, on the box round its obstacles, goals and
             agents grown by this many m (``training.geodesic.GeodesicMaps``): fewer cells in a 3-D cube.
     """
@@ -74,6 +77,7 @@ class ShortestPathFollower:
         agree: float = AGREE,
         replan_every: int = 10,
         crop: float = 0.0,
+        regoal: float = 0.3,
     ) -> None:
         require_positive("shortest-path cell", cell)
         require_cosine("shortest-path agree", agree)
@@ -84,18 +88,18 @@ class ShortestPathFollower:
         require_positive("shortest-path margin", margin, allow_zero=True)
         require_positive("shortest-path direct", direct)
         require_positive("shortest-path crop", crop, allow_zero=True)
-        self.crop = float(crop)
+        require_positive("shortest-path regoal", regoal)
+        self.crop, self.regoal = float(crop), float(regoal)
         self.cell, self.margin, self.direct, self.cell_3d = float(cell), float(margin), float(direct), float(cell_3d)
         self._sim: Any = None
 
     def reset_sim(self, sim: Any) -> None:
         """Build the distance maps of every (world, agent) of ``sim`` after its reset."""
         cfg = sim.config
-        if cfg.target_path.kind != "static" or (cfg.target_area is not None and cfg.target_area.mode != "center"):
+        if cfg.target_path.kind != "static":
             raise ValueError(
                 f"the shortest-path follower needs static goals; scenario {cfg.name!r} has a "
-                f"{cfg.target_path.kind!r} target path / target area mode "
-                f"{cfg.target_area.mode if cfg.target_area else None!r}"
+                f"{cfg.target_path.kind!r} target path"
             )
         low, high = np.asarray(cfg.domain_low, float), np.asarray(cfg.domain_high, float)
         cell = self.cell if sim.dim == 2 else max(self.cell, self.cell_3d)
@@ -108,6 +112,7 @@ class ShortestPathFollower:
         self._sim = sim
         self._parked = np.zeros((sim.B, sim.N), bool)
         self._since = np.zeros(sim.B, np.int64)  # steps since each world's last rebuild round parked agents
+        self._planned = sim.goal.copy()  # the goals the maps were built to (an area's edge moves them)
         self.update_maps(sim, np.arange(sim.B))
 
     def _make_maps(self, sim: Any, low: Array, high: Array, cell: float) -> GeodesicMaps:
@@ -125,7 +130,8 @@ class ShortestPathFollower:
         # A reset world's first rebuild is not held back.
         self._since[worlds] = np.where(sim.arrived[worlds].any(axis=1), 0, self.replan_every)
         discs = [sim.pos[w][self._parked[w]] for w in worlds]
-        if cfg.target_area is None:
+        self._planned[worlds] = sim.goal[worlds]
+        if not _area_as_goal(cfg):
             moving = [~sim.arrived[w] for w in worlds]
             grow = cfg.agent_radius + _PARKED_MARGIN
             self.maps.update(worlds, sim.obstacles, sim.goal, None, discs, cfg.agent_radius, moving, grow, sim.pos)
@@ -141,12 +147,16 @@ class ShortestPathFollower:
         """Unit directions ``(B, N, dim)`` of the shortest paths from every agent of ``sim`` (once per step: it
         rebuilds the maps round agents parked since the last call)."""
         cfg, pos, goal = sim.config, sim.pos, sim.goal
+        fresh = np.zeros(sim.B, bool)
         if cfg.arrived_repel and sim.N > 1 and (cfg.target_area is not None or self.replan_every):
             fresh = np.any(sim.arrived & ~self._parked, axis=1)
             if cfg.target_area is None:  # a map per moving agent: rebuilt at most every replan_every steps
                 fresh &= self._since >= self.replan_every
-            if fresh.any():
-                self.update_maps(sim, np.flatnonzero(fresh))
+        if cfg.target_area is not None and cfg.target_area.mode == "edge":
+            moved = np.linalg.norm(goal - self._planned, axis=-1) > self.regoal
+            fresh |= np.any(moved & ~sim.arrived, axis=1)
+        if fresh.any():
+            self.update_maps(sim, np.flatnonzero(fresh))
         self._since += 1
         to_goal = goal - pos
         dist = np.linalg.norm(to_goal, axis=-1)
@@ -179,7 +189,7 @@ class ShortestPathFollower:
             ray = (sim.goal - sim.pos) / np.maximum(dist, 1e-9)[..., None]
             clearance = sim.config.agent_radius + self.margin
             seen = free_distance(sim.pos, ray, dist, sim.obstacles, clearance, _SIGHT_STEPS) >= dist
-        if sim.config.target_area is not None:  # parked agents are no obstacles of the sim: trust the map there
+        if _area_as_goal(sim.config):  # parked agents are no obstacles of the sim: trust the map there
             seen &= ~self._parked.any(axis=1)[:, None]
         elif self._parked.any():
             clearance = 2 * sim.config.agent_radius + _PARKED_MARGIN
@@ -198,6 +208,11 @@ class ShortestPathFollower:
             return {}
         u = self.act_sim(self._sim)[0].astype(np.float32)
         return {a: u[self._names[a]] for a in observations}
+
+
+def _area_as_goal(cfg: Any) -> bool:
+    """Whether ``cfg``'s goal is a target area as a whole (mode ``center``), planned by one map a world."""
+    return cfg.target_area is not None and cfg.target_area.mode == "center"
 
 
 def _passes_parked(

@@ -135,12 +135,9 @@ class SwarmVecEnv(SharedSlotsVecEnv):
         require_positive("grid_cell", grid_cell)
         if not isinstance(world_seed_low, int) or not 0 <= world_seed_low < 2**62:
             raise ValueError(f"world_seed_low must be an integer in [0, 2**62), got {world_seed_low!r}")
-        if progress == "geodesic" and (
-            config.target_path.kind != "static"
-            or (config.target_area is not None and config.target_area.mode != "center")
-        ):
+        if progress == "geodesic" and config.target_path.kind != "static":
             raise ValueError(
-                "progress='geodesic' needs static point goals (no moving target_path, no 'edge' target area); "
+                "progress='geodesic' needs static goals (no moving target_path); "
                 f"scenario {config.name!r} has target_path {config.target_path.kind!r}; use progress='euclidean'"
             )
         self.config = config
@@ -226,7 +223,13 @@ class SwarmVecEnv(SharedSlotsVecEnv):
     def _reset_worlds(self, worlds: NDArray[np.intp]) -> None:
         self.sim.reset(self._draw_seeds(worlds), worlds)
         if self.geo is not None:
-            self.geo.update(worlds, self.sim.obstacles, self.sim.goal)
+            area = self.config.target_area
+            if area is not None and area.mode == "edge":
+                # Each agent's point of the edge slides as it moves: progress is towards the area's boundary.
+                centres = np.broadcast_to(self.sim.area_center[:, None, :], self.sim.goal.shape)
+                self.geo.update(worlds, self.sim.obstacles, centres, self.sim.area_half)
+            else:
+                self.geo.update(worlds, self.sim.obstacles, self.sim.goal)
             self._geo_prev[worlds] = self.geo.distance(self.sim.pos)[worlds]
         self._ep_return[worlds] = 0.0
         self._ep_len[worlds] = 0

@@ -83,8 +83,8 @@ def test_edge_parking_worlds_hold_part_of_the_swarm_that_the_teacher_parks():
             sim.step(np.clip(u, -cfg.u_max, cfg.u_max))
         arrived[name] = sim.arrived.mean()
     assert arrived["zero"] < 0.95 and arrived["shortest"] >= 0.98, arrived
-    free, _ = families.make_family("swarm_edge", {"n_circles": 0})
-    env = SwarmVecEnv(free, 1, sampler=families.make_family("swarm_edge", {"n_circles": 0})[1], progress="geodesic")
+    free, free_sampler = families.make_family("swarm_edge", {"n_circles": 0})
+    env = SwarmVecEnv(free, 1, sampler=free_sampler, progress="geodesic")
     env.seed(3)
     env.reset()
     c, h = env.sim.area_center[0], env.sim.area_half[0]

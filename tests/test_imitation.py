@@ -157,6 +157,16 @@ def test_imitation_config_is_checked_and_named():
     seen = train_config.load_config(configs / "mix_dagger_edge_parked.toml")
     assert seen.env == dataclasses.replace(edge.env, observer={**edge.env.observer, "parked": True})
     assert seen.imitation == edge.imitation and seen.ppo == edge.ppo and seen.train == edge.train
+    # ... and with trap_L on tapf 12 -> 18 worlds, 350 steps an iteration (the cap raised with them).
+    more_l = train_config.load_config(configs / "mix_dagger_edge_parked_l18.toml")
+    mixture = [
+        {**c, "n_worlds": 18, "splits": 3} if c["family"] == "trap_L" and c.get("field", "tapf") == "tapf" else c
+        for c in seen.env.mixture
+    ]
+    assert sum(c["n_worlds"] for c in mixture) == sum(c["n_worlds"] for c in seen.env.mixture) + 6
+    assert more_l.env == dataclasses.replace(seen.env, mixture=tuple(mixture))
+    assert more_l.imitation == dataclasses.replace(seen.imitation, steps_per_iteration=350, max_samples=1_750_000)
+    assert more_l.ppo == seen.ppo and more_l.train == seen.train and more_l.eval == seen.eval
     # The L-share variant of the fifth version: trap_L on tapf 12 -> 20 worlds, trap_C on tapf 16 -> 8.
     share = train_config.load_config(configs / "mix_dagger_path_cancel_l20c8.toml")
     worlds = {("trap_L", 12): 20, ("trap_C", 16): 8}

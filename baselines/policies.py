@@ -28,7 +28,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from baselines.wall_follow import WallFollower
-from swarm_env.fields.escape import tangent_direction
+from swarm_env.fields.escape import handedness, slide_direction, tangent_direction
 from swarm_env.spaces import ObservationLayout
 from swarm_env.stall import DistanceWindow
 from swarm_env.validation import require_int, require_positive
@@ -147,14 +147,13 @@ class EscapeResidual:
             along, length = _project_unit(to_goal, normal)
             side = np.where((seen & (length > 1e-6))[:, None], along, tangent_direction(to_goal, obs[:, self._force]))
             first = trigger & (self.hand[idx] == 0)
-            turn = normal[:, 0] * side[:, 1] - normal[:, 1] * side[:, 0] if self.dim == 2 else np.ones(len(idx))
-            self.hand[idx] = np.where(first, np.where(turn < 0, -1.0, 1.0), self.hand[idx])
+            hand = handedness(normal, side) if self.dim == 2 else np.ones(len(idx))
+            self.hand[idx] = np.where(first, hand, self.hand[idx])
             self.side[idx] = np.where(first[:, None], side, self.side[idx])
             self.remaining[idx] = np.where(trigger, self.duration, self.remaining[idx])
             self.window.restart(idx[trigger])  # a fresh window after each push
         if self.dim == 2:
-            rot = np.stack([-normal[:, 1], normal[:, 0]], axis=-1) * self.hand[idx, None]
-            direction = np.where(seen[:, None], rot, self.side[idx])
+            direction = np.where(seen[:, None], slide_direction(normal, self.hand[idx]), self.side[idx])
         else:
             slid, length = _project_unit(self.side[idx], normal)
             direction = np.where((seen & (length > 1e-6))[:, None], slid, self.side[idx])

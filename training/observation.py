@@ -29,7 +29,8 @@ the field does not give, cancel the field across it (``path_agree``: the field's
 the sideways part is left alone; the teacher's 0.85, and 1 cancels it always; ``path_push``: the box's push where
 that would not advance: parallel to the direction as the teacher's, or the box's corner; ``sight_margin``: zero
 where the goal is in clear sight, the field alone; ``opening``: ``tangent`` takes an episode's first direction
-from the range scan, by TangentBug's rule, where the goal is hidden: ``tangent_opening``). A student regressing ``u``
+from the range scan, by TangentBug's rule, where the goal is hidden: ``tangent_opening``; ``stand_escape``: where
+an agent stands, held or bouncing in place, the escape push along the nearest obstacle). A student regressing ``u``
 on labels that split between two ways round an obstacle averages them into "cancel the field", and stands;
 one that learns the direction moves along whatever direction it picks.
 2-D only (the frame's second axis is the goal direction turned by 90 degrees).
@@ -44,6 +45,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from swarm_env.fields.escape import escape_side, handedness, slide_direction, surface_normal
 from swarm_env.geometry import free_distance
 from swarm_env.neighbors import k_nearest
 from swarm_env.sim import SwarmSim
@@ -66,6 +68,8 @@ OPENINGS = ("policy", "tangent")
 #: A free range that grows by more than this (m) from one ray to the next passes an obstacle's end (TangentBug's
 #: discontinuity): the ray behind it runs past the edge. Set before any measurement, at several agent widths.
 TANGENT_JUMP = 1.5
+#: Steps an escape push lasts where an agent stood (``observer.stand_escape``): the escape force's own duration.
+STAND_PUSH = 30
 
 
 @dataclass(frozen=True)
@@ -105,6 +109,11 @@ class ObserverConfig:
     #: motion and no history. ``policy``: the policy; ``tangent``: where the goal is hidden, the range scan's
     #: nearer end of the obstacle in the way, by TangentBug's distance (``tangent_opening``); the policy elsewhere.
     opening: str = "policy"
+    #: Where an agent stands (it moved less than this many m over the longest lag: ``ResidualObserver.stalled``),
+    #: the residual is ``u_max`` along the nearest obstacle's surface for ``STAND_PUSH`` steps, whatever the policy
+    #: outputs, on the goal's side chosen at the agent's first stand and kept for the episode (the escape push of
+    #: ``swarm_env.fields.escape``); it fires again only after another longest lag without a push. 0: off.
+    stand_escape: float = 0.0
 
     def __post_init__(self) -> None:
         require_choice("observer.action", self.action, ACTIONS)
@@ -117,6 +126,8 @@ class ObserverConfig:
             raise ValueError(
                 f"observer.sight_margin = {self.sight_margin:g} needs action = 'path', got {self.action!r}"
             )
+        require_positive("observer.stand_escape", self.stand_escape, allow_zero=True)
+        object.__setattr__(self, "stand_escape", float(self.stand_escape))
         require_choice("observer.opening", self.opening, OPENINGS)
         if self.opening != "policy" and self.action != "path":
             raise ValueError(f"observer.opening = {self.opening!r} needs action = 'path', got {self.action!r}")
@@ -281,6 +292,11 @@ class ResidualObserver:
         self.hist = np.zeros((n_worlds, n_agents, self.size, 2))
         self.age = np.zeros(n_worlds, np.int64)
         self.head = 0
+        # The stand escape (``stand_escape``): steps left of each agent's push, its kept side (+-1, 0 unchosen) and
+        # the steps since its last push ended.
+        self.push_left = np.zeros((n_worlds, n_agents), np.int64)
+        self.hand = np.zeros((n_worlds, n_agents))
+        self.quiet = np.zeros((n_worlds, n_agents), np.int64)
 
     def reset(self, sim: SwarmSim, worlds: NDArray[np.intp] | None = None) -> None:
         """Start the history of ``worlds`` (all by default) at their current positions."""
@@ -289,6 +305,7 @@ class ResidualObserver:
         idx = np.arange(sim.B) if worlds is None else np.asarray(worlds, np.intp)
         self.hist[idx] = sim.pos[idx][:, :, None, :]
         self.age[idx] = 0
+        self.push_left[idx], self.hand[idx], self.quiet[idx] = 0, 0.0, 0
 
     def push(self, sim: SwarmSim) -> None:
         """Record the positions after a step."""
@@ -362,7 +379,13 @@ class ResidualObserver:
         """Actions ``(B, N, 2)`` read in the goal frame, as world residuals within ``+-u_max`` per axis: the
         residual turned to the world, or with ``action = "path"`` the path rule on the normalised direction
         (a zero direction is the goal's; with ``opening = "tangent"``, in worlds at their start, ``tangent_opening``'s
-        where it applies)."""
+        where it applies; with ``stand_escape``, the escape push where an agent stands). Call it once a step: it
+        counts the stand escape's pushes."""
+        u = self._policy_residual(sim, a)
+        return self._stand_escape(sim, u) if self.config.stand_escape else u
+
+    def _policy_residual(self, sim: SwarmSim, a: Array) -> Array:
+        """``to_world`` without the stand escape."""
         d, e, e_perp = goal_frame(sim.pos, sim.goal)
         cfg = self.config
         if cfg.opening == "tangent" and np.any(start := self.age == 0):
@@ -378,3 +401,19 @@ class ResidualObserver:
                 u = np.where(seen[..., None], 0.0, u)
             return u
         return np.clip(u, -sim.config.u_max, sim.config.u_max)
+
+    def _stand_escape(self, sim: SwarmSim, u: Array) -> Array:
+        """The residuals ``u`` ``(B, N, 2)`` with the escape push (``u_max`` m/s along the nearest obstacle's
+        surface) where an agent stands or has a push left (``ObserverConfig.stand_escape``)."""
+        moving = ~sim.arrived
+        free = (self.push_left == 0) & (self.quiet >= self.size - 1)  # no push in the last longest lag
+        trigger = self.stalled(sim, self.config.stand_escape) & moving & free
+        normal = surface_normal(sim.pos, sim.goal, sim.obstacles)
+        if trigger.any():
+            side = escape_side(sim.pos, sim.goal, sim.force, normal)
+            self.hand = np.where(trigger & (self.hand == 0), handedness(normal, side), self.hand)
+            self.push_left = np.where(trigger, STAND_PUSH, self.push_left)
+        active = (self.push_left > 0) & moving
+        self.push_left = np.maximum(self.push_left - 1, 0)
+        self.quiet = np.where(active, 0, self.quiet + 1)
+        return np.where(active[..., None], sim.config.u_max * slide_direction(normal, self.hand), u)

@@ -214,14 +214,15 @@ def load(path: str | os.PathLike[str]) -> TrainedPolicy:
     the path rule with that cosine (``observer.path_agree``), ``#path_push=corner`` with that push
     (``observer.path_push``), ``#sight=0.5`` leaves the field alone where the goal is in sight with that margin (m,
     ``observer.sight_margin``), ``#opening=tangent`` takes each episode's first direction by TangentBug's rule
-    (``observer.opening``); the weights unchanged."""
+    (``observer.opening``), ``#stand=0.2`` pushes an agent that moved less than 0.2 m over the history's longest
+    lag along the nearest obstacle (``observer.stand_escape``); the weights unchanged."""
     path, *options = str(path).split("#")
     settings = dict(o.partition("=")[::2] for o in options)
-    unknown_options = sorted(set(settings) - {"blank", *PATH_OPTIONS})
+    unknown_options = sorted(set(settings) - {"blank", "stand", *PATH_OPTIONS})
     if unknown_options or any("=" not in o for o in options):
         raise ValueError(
             f"{path}: unknown model option(s) {options}; known are #blank=..., #path_agree=..., #path_push=..., "
-            "#sight=... and #opening=..."
+            "#sight=..., #opening=... and #stand=..."
         )
     if len(settings) < len(options):
         raise ValueError(f"{path}: a model option is given twice in {options}")
@@ -239,8 +240,9 @@ def load(path: str | os.PathLike[str]) -> TrainedPolicy:
     model = build_policy(archive)
     observer = observer_of(model)
     if observer is None:
-        if blank:
-            raise ValueError(f"{file}: #blank= needs a model trained with the residual observer")
+        if blank or "stand" in settings:
+            option = "blank" if blank else "stand"
+            raise ValueError(f"{file}: #{option}= needs a model trained with the residual observer")
         if archive.spec.action != "path":
             if set(settings) & set(PATH_OPTIONS):
                 raise ValueError(
@@ -264,15 +266,14 @@ def load(path: str | os.PathLike[str]) -> TrainedPolicy:
         policy.actor.config = observer = dataclasses.replace(observer, path_push=settings["path_push"])
         policy.name = f"{policy.name} (path_push {observer.path_push})"
     if "sight" in settings:
-        try:
-            margin = float(settings["sight"])
-        except ValueError:
-            raise ValueError(f"#sight= must be a number (m), got {settings['sight']!r}") from None
-        policy.actor.config = observer = dataclasses.replace(observer, sight_margin=margin)
+        policy.actor.config = observer = dataclasses.replace(observer, sight_margin=_metres_option(settings, "sight"))
         policy.name = f"{policy.name} (sight {observer.sight_margin:g} m)"
     if "opening" in settings:
         policy.actor.config = observer = dataclasses.replace(observer, opening=settings["opening"])
         policy.name = f"{policy.name} (opening {observer.opening})"
+    if "stand" in settings:
+        policy.actor.config = observer = dataclasses.replace(observer, stand_escape=_metres_option(settings, "stand"))
+        policy.name = f"{policy.name} (stand escape {observer.stand_escape:g} m)"
     if blank:
         names = tuple(blank.split("+"))
         hideable = observer.blank_names()
@@ -284,6 +285,14 @@ def load(path: str | os.PathLike[str]) -> TrainedPolicy:
         policy.actor.blank = tuple(n for n in names if n != "parked")
         policy.name = f"{path} (blank {blank})"
     return policy
+
+
+def _metres_option(settings: dict[str, str], key: str) -> float:
+    """The model-path option ``#key=`` as a distance (m); the observer settings it goes to check its sign."""
+    try:
+        return float(settings[key])
+    except ValueError:
+        raise ValueError(f"#{key}= must be a number (m), got {settings[key]!r}") from None
 
 
 def _agree_option(settings: dict[str, str], default: float) -> float:

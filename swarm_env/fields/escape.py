@@ -99,8 +99,8 @@ def tangent_direction(to_goal: Array, force: Array) -> Array:
     return np.where(norm[..., None] > _TINY, direction, fallback)
 
 
-def _surface_normal(
-    pos: Array, goal: Array, obstacles: Obstacles | None, geometry: tuple[Array, Array] | None
+def surface_normal(
+    pos: Array, goal: Array, obstacles: Obstacles | None, geometry: tuple[Array, Array] | None = None
 ) -> Array:
     """Unit normal ``(B, N, dim)`` of the plane the push slides in: the nearest obstacle's outward normal,
     or the goal direction when there are no obstacles."""
@@ -113,6 +113,26 @@ def _surface_normal(
     normal = np.take_along_axis(normals, nearest[..., None], axis=-2)[..., 0, :]
     ok = np.linalg.norm(normal, axis=-1, keepdims=True) > 0.5
     return np.where(ok, normal, g)
+
+
+def escape_side(pos: Array, goal: Array, force: Array, normal: Array) -> Array:
+    """The unit push ``(..., dim)`` along the surface of ``normal``: the goal direction projected on it, else
+    (the goal straight behind the blocker) the field's lateral lean, else counter-clockwise."""
+    along_goal, strength = _project(goal - pos, normal)
+    aligned = strength < 1e-3 * np.maximum(np.linalg.norm(goal - pos, axis=-1), _TINY)
+    return np.where(aligned[..., None], tangent_direction(goal - pos, force), along_goal)
+
+
+def handedness(normal: Array, side: Array) -> Array:
+    """2-D: +1 where ``side`` ``(..., 2)`` turns counter-clockwise round the blocker of ``normal``, else -1."""
+    turn = normal[..., 0] * side[..., 1] - normal[..., 1] * side[..., 0]
+    return np.where(turn < 0, -1.0, 1.0)
+
+
+def slide_direction(normal: Array, hand: Array) -> Array:
+    """2-D: the surface normal ``(..., 2)`` turned by ``hand`` (``+-1``, ``(...)``) times 90 degrees, so a kept
+    handedness never flips at a flat face where the goal's projection changes sign."""
+    return np.stack([-normal[..., 1], normal[..., 0]], axis=-1) * hand[..., None]
 
 
 def _project(v: Array, normal: Array) -> tuple[Array, Array]:
@@ -140,23 +160,16 @@ def escape_force(
     if not np.any(active):
         state.remaining = np.maximum(state.remaining - 1, 0)
         return np.zeros(pos.shape)
-    normal = _surface_normal(pos, goal, obstacles, geometry)
+    normal = surface_normal(pos, goal, obstacles, geometry)
     planar = pos.shape[-1] == 2
     if np.any(trigger):
-        # The side: the goal direction along the surface, else the field's lateral lean, else ccw.
-        along_goal, strength = _project(goal - pos, normal)
-        aligned = strength < 1e-3 * np.maximum(dist, _TINY)
-        side = np.where(aligned[..., None], tangent_direction(goal - pos, force), along_goal)
+        side = escape_side(pos, goal, force, normal)
         state.direction = np.where(trigger[..., None], side, state.direction)
         state.remaining = np.where(trigger, params.duration, state.remaining)
         if planar:
-            turn = normal[..., 0] * side[..., 1] - normal[..., 1] * side[..., 0]
-            chosen = np.where(turn < 0, -1.0, 1.0)
-            state.hand = np.where(trigger & (state.hand == 0), chosen, state.hand)
+            state.hand = np.where(trigger & (state.hand == 0), handedness(normal, side), state.hand)
     if planar:
-        # Keep the handedness: the normal turned by +-90 degrees, whatever the goal's projection does.
-        h = state.hand[..., None]
-        direction = np.stack([-normal[..., 1], normal[..., 0]], axis=-1) * h
+        direction = slide_direction(normal, state.hand)
     else:
         slid, length = _project(state.direction, normal)
         direction = np.where((length > 1e-6)[..., None], slid, state.direction)

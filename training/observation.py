@@ -408,6 +408,9 @@ class ResidualObserver:
         moving = ~sim.arrived
         free = (self.push_left == 0) & (self.quiet >= self.size - 1)  # no push in the last longest lag
         trigger = self.stalled(sim, self.config.stand_escape) & moving & free
+        if not (trigger.any() or self.push_left.any()):  # no push to run: skip the obstacle query
+            self.quiet += 1
+            return u
         normal = surface_normal(sim.pos, sim.goal, sim.obstacles)
         if trigger.any():
             side = escape_side(sim.pos, sim.goal, sim.force, normal)

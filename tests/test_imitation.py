@@ -143,6 +143,11 @@ def test_imitation_config_is_checked_and_named():
     assert sight.env == dataclasses.replace(tangent.env, observer={**tangent.env.observer, "sight_margin": 1.0})
     assert sight.imitation == dataclasses.replace(tangent.imitation, rollout_sight_margin=0.0)
     assert sight.ppo == tangent.ppo and sight.train == tangent.train and sight.eval == tangent.eval
+    # The seventh version (shipped): the sixth's rollouts (so its weights), acted with the stand escape.
+    stand = train_config.load_config(configs / "mix_dagger_stand.toml")
+    assert stand.env == dataclasses.replace(tangent.env, observer={**tangent.env.observer, "stand_escape": 0.2})
+    assert stand.imitation == dataclasses.replace(tangent.imitation, rollout_stand_escape=0.0)
+    assert stand.ppo == tangent.ppo and stand.train == tangent.train and stand.eval == tangent.eval
     # The sixth with the teacher's margin 0.3 (measured, not shipped): new labels, so new weights.
     margin = train_config.load_config(configs / "mix_dagger_margin03.toml")
     assert margin.env == tangent.env and margin.imitation == dataclasses.replace(tangent.imitation, margin=0.3)
@@ -747,7 +752,7 @@ def test_shipped_imitation_models_free_held_out_traps_and_keep_easy_cases():
 
     torch.set_num_threads(1)
     # The third version (mix_dagger), kept for comparison, is held to its losses by the tests below.
-    students = ("mix_dagger_tangent", "mix_dagger_path_cancel")
+    students = ("mix_dagger_stand", "mix_dagger_path_cancel")
     policies = {name: str(MODELS / name) for name in (*students, "cup3d_dagger", "cup3d_sym_sw9", "mix3d_path_crowd")}
     rows = suite.select_rows(["trap_v", "trap_l", "inside_u", "clutter", "scenario:apf_vs_nf_c",
                               "scenario:single_robot", "scenario:hpf_escape", "trap3d_u",

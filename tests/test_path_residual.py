@@ -274,6 +274,34 @@ def test_rollouts_without_the_sight_gate_train_the_weights_of_a_model_that_has_n
         _imitated_weights(ObserverConfig(n_rays=8, ray_range=6.0), loss="mse", rollout_sight_margin=0.0)
 
 
+def test_rollouts_without_the_stand_escape_train_the_weights_of_a_model_that_has_none():
+    """``imitation.rollout_stand_escape``: an observer with the stand escape, rolled out without it, ends on the
+    weights of one that has none, bit for bit, and keeps its own escape afterwards; rolled out with its own (a reach
+    at which the short rollouts' agents do stand), the states and so the weights differ. Bad values and a model
+    without the residual observer are refused by name."""
+    import torch as th
+    from stable_baselines3 import PPO
+
+    from training.imitation import ImitationSection, imitate
+
+    standing = dataclasses.replace(PATH, stand_escape=2.0)
+    plain, _ = _imitated_weights(PATH)
+    rolled, after = _imitated_weights(standing, rollout_stand_escape=0.0)
+    own, _ = _imitated_weights(standing)
+    assert after == standing
+    assert all(th.equal(plain[k], rolled[k]) for k in plain)
+    assert not all(th.equal(plain[k], own[k]) for k in plain)
+    for bad in (-0.2, "still"):
+        with pytest.raises(ValueError, match="imitation.rollout_stand_escape must be"):
+            ImitationSection(teacher="shortest", rollout_stand_escape=bad)
+    world = _world_env("cup3d", n_worlds=2)  # the env's own observation: no residual observer
+    model = PPO("MlpPolicy", world, policy_kwargs={"net_arch": [32]}, seed=0, device="cpu")
+    section = ImitationSection(teacher="shortest", iterations=1, steps_per_iteration=5, loss="mode",
+                               value_rounds=0, rollout_stand_escape=0.0)  # fmt: skip
+    with pytest.raises(ValueError, match="rollout_stand_escape sets the observer's stand escape: it needs the resid"):
+        imitate(model, world, section, seed=0)
+
+
 def test_the_shipped_fifth_version_is_the_fourths_weights_acted_by_the_rule_of_one():
     """``training/models/mix_dagger_path_cancel`` (rolled out by 0.85, saved with 1.0) holds the fourth version's
     weights bit for bit and acts by ``path_agree`` 1; ``#path_agree=`` still overrides it."""

@@ -106,3 +106,39 @@ def test_stand_escape_is_checked_and_a_saved_model_takes_it_as_an_option_with_th
     for spec, message in refused:
         with pytest.raises(ValueError, match=message):
             load(spec)
+
+
+def test_the_shipped_seventh_version_is_the_sixths_weights_with_the_stand_escape():
+    """``training/models/mix_dagger_stand`` (rolled out without the escape, saved with 0.2 m) holds the sixth
+    version's weights bit for bit, and acts as the sixth with ``#stand=0.2``: the same residuals on trap worlds
+    where pushes run (and differ from the sixth's); ``#stand=0`` on its path acts as the sixth."""
+    import torch as th
+
+    from training.families import make_family
+    from training.policy import load
+
+    seventh, sixth = load(MODELS / "mix_dagger_stand"), load(MODELS / "mix_dagger_tangent")
+    assert seventh.actor.config == dataclasses.replace(sixth.actor.config, stand_escape=0.2)
+    a, b = seventh.model.state_dict(), sixth.model.state_dict()
+    assert a.keys() == b.keys() and all(th.equal(a[k], b[k]) for k in a)
+    cfg, sampler = make_family("trap_U")
+    policies = (
+        seventh,
+        load(f"{MODELS / 'mix_dagger_tangent'}#stand=0.2"),
+        load(f"{MODELS / 'mix_dagger_stand'}#stand=0"),
+        sixth,
+    )
+    sims = [SwarmSim(cfg, 8, sampler=sampler) for _ in policies]
+    for sim, policy in zip(sims, policies, strict=True):
+        sim.reset(list(range(8)))
+        policy.reset_sim(sim)
+    pushed, differs = 0, False
+    for _ in range(200):
+        u = [policy.act_sim(sim) for sim, policy in zip(sims, policies, strict=True)]
+        np.testing.assert_array_equal(u[0], u[1])
+        pushed += int((seventh.actor.observer.push_left > 0).sum())
+        np.testing.assert_array_equal(u[2], u[3])
+        differs |= not np.array_equal(u[0], u[2])
+        for sim, action in zip(sims, u, strict=True):
+            sim.step(np.clip(action, -cfg.u_max, cfg.u_max))
+    assert pushed > 0 and differs

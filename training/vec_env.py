@@ -200,6 +200,13 @@ class SwarmVecEnv(SharedSlotsVecEnv):
             raise ValueError("set_sight_margin needs the residual observer with action = 'path'")
         return self._swap_observer("sight_margin", float(margin))
 
+    def set_stand_escape(self, reach: float) -> float:
+        """Push agents that moved less than ``reach`` m over the longest lag (``observer.stand_escape``; 0 off)
+        from now on; returns the one it replaces."""
+        if self.observer is None:
+            raise ValueError("set_stand_escape needs the residual observer")
+        return self._swap_observer("stand_escape", float(reach))
+
     def _swap_observer(self, name: str, value: Any) -> Any:
         """Set the observer's setting ``name`` to ``value``; returns the value it replaces."""
         before = getattr(self.observer.config, name)

@@ -209,21 +209,27 @@ def _imitated_weights(observer: ObserverConfig, **changes) -> tuple[dict, Observ
     return {k: v.clone() for k, v in model.policy.state_dict().items()}, env.observer.config
 
 
+def _assert_rollouts_as_plain(plain: ObserverConfig, own: ObserverConfig, **rollout) -> None:
+    """An observer ``own`` rolled out with the setting ``rollout`` ends on the weights of ``plain`` bit for bit and
+    keeps its own settings afterwards; rolled out by its own settings, the states and so the weights differ."""
+    import torch as th
+
+    plains, _ = _imitated_weights(plain)
+    rolled, after = _imitated_weights(own, **rollout)
+    owns, _ = _imitated_weights(own)
+    assert after == own
+    assert all(th.equal(plains[k], rolled[k]) for k in plains)
+    assert not all(th.equal(plains[k], owns[k]) for k in plains)
+
+
 def test_rollouts_by_the_teachers_rule_train_its_weights_for_a_model_that_acts_by_another():
     """``imitation.rollout_path_agree``: DAgger's rollouts act by that cosine, so an observer of 1 rolled out by the
     teacher's 0.85 ends on the weights of an observer of 0.85 bit for bit, and keeps its own 1 afterwards; rolled
     out by 1 itself, the states and so the weights differ. Bad values are refused by name."""
-    import torch as th
-
     from training.imitation import ImitationSection
 
     always = ObserverConfig(**{**PATH.to_mapping(), "path_agree": 1.0})
-    teachers_rule, _ = _imitated_weights(PATH)
-    rolled, after = _imitated_weights(always, rollout_path_agree=AGREE)
-    own_rule, _ = _imitated_weights(always)
-    assert after == always
-    assert all(th.equal(teachers_rule[k], rolled[k]) for k in teachers_rule)
-    assert not all(th.equal(teachers_rule[k], own_rule[k]) for k in teachers_rule)
+    _assert_rollouts_as_plain(PATH, always, rollout_path_agree=AGREE)
     for bad in (1.5, True, "0.85"):
         message = f"imitation.rollout_path_agree must be a cosine in \\[-1, 1\\], got {bad!r}"
         with pytest.raises(ValueError, match=message):
@@ -236,17 +242,9 @@ def test_rollouts_with_the_policys_opening_train_the_weights_of_a_model_that_ope
     """``imitation.rollout_opening``: an observer that opens by TangentBug's rule, rolled out with the policy's
     opening, ends on the weights of one that never does, bit for bit, and keeps its own opening afterwards; rolled
     out with its own, the first steps and so the weights differ. Bad values are refused by name."""
-    import torch as th
-
     from training.imitation import ImitationSection
 
-    tangent = dataclasses.replace(PATH, opening="tangent")
-    policys, _ = _imitated_weights(PATH)
-    rolled, after = _imitated_weights(tangent, rollout_opening="policy")
-    own, _ = _imitated_weights(tangent)
-    assert after == tangent
-    assert all(th.equal(policys[k], rolled[k]) for k in policys)
-    assert not all(th.equal(policys[k], own[k]) for k in policys)
+    _assert_rollouts_as_plain(PATH, dataclasses.replace(PATH, opening="tangent"), rollout_opening="policy")
     with pytest.raises(ValueError, match="imitation.rollout_opening must be one of"):
         ImitationSection(teacher="shortest", rollout_opening="bug2")
 
@@ -255,18 +253,10 @@ def test_rollouts_without_the_sight_gate_train_the_weights_of_a_model_that_has_n
     """``imitation.rollout_sight_margin``: an observer with the sight gate, rolled out without it, ends on the
     weights of one that has none, bit for bit, and keeps its own gate afterwards; rolled out with its own gate,
     the states and so the weights differ. Bad values and a model the gate cannot act on are refused by name."""
-    import torch as th
-
     from training.imitation import ImitationSection
 
     wide = dataclasses.replace(PATH, ray_range=12.0)
-    gated = dataclasses.replace(wide, sight_margin=1.0)
-    plain, _ = _imitated_weights(wide)
-    rolled, after = _imitated_weights(gated, rollout_sight_margin=0.0)
-    own, _ = _imitated_weights(gated)
-    assert after == gated
-    assert all(th.equal(plain[k], rolled[k]) for k in plain)
-    assert not all(th.equal(plain[k], own[k]) for k in plain)
+    _assert_rollouts_as_plain(wide, dataclasses.replace(wide, sight_margin=1.0), rollout_sight_margin=0.0)
     for bad in (-1.0, "far"):
         with pytest.raises(ValueError, match="imitation.rollout_sight_margin must be"):
             ImitationSection(teacher="shortest", rollout_sight_margin=bad)
@@ -279,18 +269,11 @@ def test_rollouts_without_the_stand_escape_train_the_weights_of_a_model_that_has
     weights of one that has none, bit for bit, and keeps its own escape afterwards; rolled out with its own (a reach
     at which the short rollouts' agents do stand), the states and so the weights differ. Bad values and a model
     without the residual observer are refused by name."""
-    import torch as th
     from stable_baselines3 import PPO
 
     from training.imitation import ImitationSection, imitate
 
-    standing = dataclasses.replace(PATH, stand_escape=2.0)
-    plain, _ = _imitated_weights(PATH)
-    rolled, after = _imitated_weights(standing, rollout_stand_escape=0.0)
-    own, _ = _imitated_weights(standing)
-    assert after == standing
-    assert all(th.equal(plain[k], rolled[k]) for k in plain)
-    assert not all(th.equal(plain[k], own[k]) for k in plain)
+    _assert_rollouts_as_plain(PATH, dataclasses.replace(PATH, stand_escape=2.0), rollout_stand_escape=0.0)
     for bad in (-0.2, "still"):
         with pytest.raises(ValueError, match="imitation.rollout_stand_escape must be"):
             ImitationSection(teacher="shortest", rollout_stand_escape=bad)

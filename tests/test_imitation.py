@@ -148,6 +148,12 @@ def test_imitation_config_is_checked_and_named():
     assert stand.env == dataclasses.replace(tangent.env, observer={**tangent.env.observer, "stand_escape": 0.2})
     assert stand.imitation == dataclasses.replace(tangent.imitation, rollout_stand_escape=0.0)
     assert stand.ppo == tangent.ppo and stand.train == tangent.train and stand.eval == tangent.eval
+    # The seventh with the sight gate and its release (measured, not shipped): its rollouts, so its weights.
+    release = train_config.load_config(configs / "mix_dagger_release.toml")
+    released = {**stand.env.observer, "sight_margin": 1.0, "sight_release": 0.5}
+    assert release.env == dataclasses.replace(stand.env, observer=released)
+    assert release.imitation == dataclasses.replace(stand.imitation, rollout_sight_margin=0.0)
+    assert release.ppo == stand.ppo and release.train == stand.train and release.eval == stand.eval
     # The sixth with the teacher's margin 0.3 (measured, not shipped): new labels, so new weights.
     margin = train_config.load_config(configs / "mix_dagger_margin03.toml")
     assert margin.env == tangent.env and margin.imitation == dataclasses.replace(tangent.imitation, margin=0.3)

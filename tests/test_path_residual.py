@@ -683,6 +683,37 @@ def test_sight_margin_is_checked_and_a_saved_path_model_takes_it_as_an_option_wi
             load(spec)
 
 
+def test_the_sight_release_lets_go_of_the_hpf_agents_the_gate_leaves_resting_short():
+    """``observer.sight_release`` (``#release=0.5``): on the worlds of the next test, where the gated seventh version
+    rests short of the goal in sight of it, an agent that stands within 0.5 m of its goal is let go by the gate and
+    the path rule brings it in: at least 12 of 16 arrive, as without the gate. Bad values are refused by name."""
+    from pathlib import Path
+
+    from swarm_env.sim import SwarmSim
+    from training.evaluation import run_episodes
+    from training.families import make_family
+    from training.mixture import default_field_overrides
+    from training.policy import load
+
+    cfg, sampler = make_family("trap_U", **default_field_overrides("hpf"))
+    seeds = list(range(16))
+    seventh = Path(__file__).resolve().parents[1] / "training" / "models" / "mix_dagger_stand"
+    arrived = {}
+    for spec in (f"{seventh}#sight=1.0", f"{seventh}#sight=1.0#release=0.5"):
+        sim = SwarmSim(cfg, len(seeds), sampler=sampler)
+        sim.reset(seeds)
+        policy = load(spec)
+        arrived[spec] = int((run_episodes(sim, policy)["success"] > 0).sum())
+    assert arrived[f"{seventh}#sight=1.0"] <= 4 and arrived[f"{seventh}#sight=1.0#release=0.5"] >= 12, arrived
+    assert policy.actor.observer.released.any() and policy.actor.config.sight_release == 0.5
+    assert "sight release 0.5 m" in policy.name
+    for bad, message in (("-1", "observer.sight_release must be"), ("near", "#release= must be a number")):
+        with pytest.raises(ValueError, match=message):
+            load(f"{seventh}#release={bad}")
+    with pytest.raises(ValueError, match="#release= needs a model trained with the residual observer"):
+        load(f"{seventh.parent / 'cup_tapf'}#release=0.5")
+
+
 def test_the_sight_gate_leaves_hpf_agents_resting_short_of_a_goal_the_walls_push_at():
     """Why the sight gate is not shipped: on the training mixture's ``trap_U`` worlds with its hpf gains, the walls
     still push at the goal, so the field's rest point lies ``|F(goal)| goal_core^2 / (2 k_att)`` short of it

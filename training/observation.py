@@ -30,7 +30,8 @@ the sideways part is left alone; the teacher's 0.85, and 1 cancels it always; ``
 that would not advance: parallel to the direction as the teacher's, or the box's corner; ``sight_margin``: zero
 where the goal is in clear sight, the field alone; ``opening``: ``tangent`` takes an episode's first direction
 from the range scan, by TangentBug's rule, where the goal is hidden: ``tangent_opening``; ``stand_escape``: where
-an agent stands, held or bouncing in place, the escape push along the nearest obstacle). A student regressing ``u``
+an agent stands, held or bouncing in place, the escape push along the nearest obstacle; ``sight_release``: the sight
+gate let go of an agent it holds standing short of its goal). A student regressing ``u``
 on labels that split between two ways round an obstacle averages them into "cancel the field", and stands;
 one that learns the direction moves along whatever direction it picks.
 2-D only (the frame's second axis is the goal direction turned by 90 degrees).
@@ -114,6 +115,11 @@ class ObserverConfig:
     #: outputs, on the goal's side chosen at the agent's first stand and kept for the episode (the escape push of
     #: ``swarm_env.fields.escape``); it fires again only after another longest lag without a push. 0: off.
     stand_escape: float = 0.0
+    #: With ``sight_margin`` and ``stand_escape`` (it acts only with both on, so that DAgger's rollouts can drop
+    #: either): where an agent the sight gate leaves to the field stands within this many m of its goal, the gate
+    #: lets go of it for the rest of the episode instead of a push (the hpf field rests short of a goal the walls
+    #: push at, and the path rule brings the agent across). 0: never.
+    sight_release: float = 0.0
 
     def __post_init__(self) -> None:
         require_choice("observer.action", self.action, ACTIONS)
@@ -128,6 +134,8 @@ class ObserverConfig:
             )
         require_positive("observer.stand_escape", self.stand_escape, allow_zero=True)
         object.__setattr__(self, "stand_escape", float(self.stand_escape))
+        require_positive("observer.sight_release", self.sight_release, allow_zero=True)
+        object.__setattr__(self, "sight_release", float(self.sight_release))
         require_choice("observer.opening", self.opening, OPENINGS)
         if self.opening != "policy" and self.action != "path":
             raise ValueError(f"observer.opening = {self.opening!r} needs action = 'path', got {self.action!r}")
@@ -297,6 +305,10 @@ class ResidualObserver:
         self.push_left = np.zeros((n_worlds, n_agents), np.int64)
         self.hand = np.zeros((n_worlds, n_agents))
         self.quiet = np.zeros((n_worlds, n_agents), np.int64)
+        # The sight gate (``sight_margin``): the agents it leaves to the field this step, and those it let go of
+        # for the episode (``sight_release``).
+        self.gated = np.zeros((n_worlds, n_agents), bool)
+        self.released = np.zeros((n_worlds, n_agents), bool)
 
     def reset(self, sim: SwarmSim, worlds: NDArray[np.intp] | None = None) -> None:
         """Start the history of ``worlds`` (all by default) at their current positions."""
@@ -306,6 +318,7 @@ class ResidualObserver:
         self.hist[idx] = sim.pos[idx][:, :, None, :]
         self.age[idx] = 0
         self.push_left[idx], self.hand[idx], self.quiet[idx] = 0, 0.0, 0
+        self.gated[idx], self.released[idx] = False, False
 
     def push(self, sim: SwarmSim) -> None:
         """Record the positions after a step."""
@@ -398,7 +411,8 @@ class ResidualObserver:
             u = direction_residual(sim, u, self.config.path_agree, self.config.path_push, zero=e)
             if self.config.sight_margin:
                 seen = in_sight(sim, d, e, self.config.ray_range, self.config.sight_margin)
-                u = np.where(seen[..., None], 0.0, u)
+                self.gated = seen & ~self.released
+                u = np.where(self.gated[..., None], 0.0, u)
             return u
         return np.clip(u, -sim.config.u_max, sim.config.u_max)
 
@@ -408,6 +422,12 @@ class ResidualObserver:
         moving = ~sim.arrived
         free = (self.push_left == 0) & (self.quiet >= self.size - 1)  # no push in the last longest lag
         trigger = self.stalled(sim, self.config.stand_escape) & moving & free
+        if self.config.sight_release and np.any(release := trigger & self.gated):
+            near = np.sqrt(np.sum((sim.goal - sim.pos) ** 2, axis=-1)) < self.config.sight_release
+            release &= near
+            self.released |= release
+            trigger &= ~release
+            self.quiet = np.where(release, 0, self.quiet)  # a longest lag on its own before it may be pushed
         if not (trigger.any() or self.push_left.any()):  # no push to run: skip the obstacle query
             self.quiet += 1
             return u

@@ -215,14 +215,15 @@ def load(path: str | os.PathLike[str]) -> TrainedPolicy:
     (``observer.path_push``), ``#sight=0.5`` leaves the field alone where the goal is in sight with that margin (m,
     ``observer.sight_margin``), ``#opening=tangent`` takes each episode's first direction by TangentBug's rule
     (``observer.opening``), ``#stand=0.2`` pushes an agent that moved less than 0.2 m over the history's longest
-    lag along the nearest obstacle (``observer.stand_escape``); the weights unchanged."""
+    lag along the nearest obstacle (``observer.stand_escape``), ``#release=0.5`` lets the sight gate go of an agent
+    that stands within 0.5 m of its goal (``observer.sight_release``); the weights unchanged."""
     path, *options = str(path).split("#")
     settings = dict(o.partition("=")[::2] for o in options)
-    unknown_options = sorted(set(settings) - {"blank", "stand", *PATH_OPTIONS})
+    unknown_options = sorted(set(settings) - {"blank", "stand", "release", *PATH_OPTIONS})
     if unknown_options or any("=" not in o for o in options):
         raise ValueError(
             f"{path}: unknown model option(s) {options}; known are #blank=..., #path_agree=..., #path_push=..., "
-            "#sight=..., #opening=... and #stand=..."
+            "#sight=..., #opening=..., #stand=... and #release=..."
         )
     if len(settings) < len(options):
         raise ValueError(f"{path}: a model option is given twice in {options}")
@@ -240,8 +241,8 @@ def load(path: str | os.PathLike[str]) -> TrainedPolicy:
     model = build_policy(archive)
     observer = observer_of(model)
     if observer is None:
-        if blank or "stand" in settings:
-            option = "blank" if blank else "stand"
+        if blank or "stand" in settings or "release" in settings:
+            option = "blank" if blank else "stand" if "stand" in settings else "release"
             raise ValueError(f"{file}: #{option}= needs a model trained with the residual observer")
         if archive.spec.action != "path":
             if set(settings) & set(PATH_OPTIONS):
@@ -274,6 +275,10 @@ def load(path: str | os.PathLike[str]) -> TrainedPolicy:
     if "stand" in settings:
         policy.actor.config = observer = dataclasses.replace(observer, stand_escape=_metres_option(settings, "stand"))
         policy.name = f"{policy.name} (stand escape {observer.stand_escape:g} m)"
+    if "release" in settings:
+        release = _metres_option(settings, "release")
+        policy.actor.config = observer = dataclasses.replace(observer, sight_release=release)
+        policy.name = f"{policy.name} (sight release {observer.sight_release:g} m)"
     if blank:
         names = tuple(blank.split("+"))
         hideable = observer.blank_names()

@@ -422,7 +422,7 @@ class ResidualObserver:
         moving = ~sim.arrived
         free = (self.push_left == 0) & (self.quiet >= self.size - 1)  # no push in the last longest lag
         trigger = self.stalled(sim, self.config.stand_escape) & moving & free
-        if self.config.sight_release and np.any(release := trigger & self.gated):
+        if self.config.sight_release and self.config.sight_margin and np.any(release := trigger & self.gated):
             near = np.sqrt(np.sum((sim.goal - sim.pos) ** 2, axis=-1)) < self.config.sight_release
             release &= near
             self.released |= release

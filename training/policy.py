@@ -215,8 +215,8 @@ def load(path: str | os.PathLike[str]) -> TrainedPolicy:
     (``observer.path_push``), ``#sight=0.5`` leaves the field alone where the goal is in sight with that margin (m,
     ``observer.sight_margin``), ``#opening=tangent`` takes each episode's first direction by TangentBug's rule
     (``observer.opening``), ``#stand=0.2`` pushes an agent that moved less than 0.2 m over the history's longest
-    lag along the nearest obstacle (``observer.stand_escape``), ``#release=0.5`` lets the sight gate go of an agent
-    that stands within 0.5 m of its goal (``observer.sight_release``); the weights unchanged."""
+    lag along the nearest obstacle (``observer.stand_escape``), ``#release=0.5`` frees an agent from the sight gate
+    where it stands within 0.5 m of its goal (``observer.sight_release``); the weights unchanged."""
     path, *options = str(path).split("#")
     settings = dict(o.partition("=")[::2] for o in options)
     unknown_options = sorted(set(settings) - {"blank", "stand", "release", *PATH_OPTIONS})

@@ -241,9 +241,8 @@ def load(path: str | os.PathLike[str]) -> TrainedPolicy:
     model = build_policy(archive)
     observer = observer_of(model)
     if observer is None:
-        if blank or "stand" in settings or "release" in settings:
-            option = "blank" if blank else "stand" if "stand" in settings else "release"
-            raise ValueError(f"{file}: #{option}= needs a model trained with the residual observer")
+        if needs_observer := [o for o in ("blank", "stand", "release") if o in settings]:
+            raise ValueError(f"{file}: #{needs_observer[0]}= needs a model trained with the residual observer")
         if archive.spec.action != "path":
             if set(settings) & set(PATH_OPTIONS):
                 raise ValueError(
@@ -266,19 +265,13 @@ def load(path: str | os.PathLike[str]) -> TrainedPolicy:
     if "path_push" in settings:
         policy.actor.config = observer = dataclasses.replace(observer, path_push=settings["path_push"])
         policy.name = f"{policy.name} (path_push {observer.path_push})"
-    if "sight" in settings:
-        policy.actor.config = observer = dataclasses.replace(observer, sight_margin=_metres_option(settings, "sight"))
-        policy.name = f"{policy.name} (sight {observer.sight_margin:g} m)"
     if "opening" in settings:
         policy.actor.config = observer = dataclasses.replace(observer, opening=settings["opening"])
         policy.name = f"{policy.name} (opening {observer.opening})"
-    if "stand" in settings:
-        policy.actor.config = observer = dataclasses.replace(observer, stand_escape=_metres_option(settings, "stand"))
-        policy.name = f"{policy.name} (stand escape {observer.stand_escape:g} m)"
-    if "release" in settings:
-        release = _metres_option(settings, "release")
-        policy.actor.config = observer = dataclasses.replace(observer, sight_release=release)
-        policy.name = f"{policy.name} (sight release {observer.sight_release:g} m)"
+    for key, name, label in METRES_OPTIONS:
+        if key in settings:
+            policy.actor.config = observer = dataclasses.replace(observer, **{name: _metres_option(settings, key)})
+            policy.name = f"{policy.name} ({label} {getattr(observer, name):g} m)"
     if blank:
         names = tuple(blank.split("+"))
         hideable = observer.blank_names()
@@ -290,6 +283,14 @@ def load(path: str | os.PathLike[str]) -> TrainedPolicy:
         policy.actor.blank = tuple(n for n in names if n != "parked")
         policy.name = f"{path} (blank {blank})"
     return policy
+
+
+#: The model-path options that set an observer distance (m): the option, the ``ObserverConfig`` field, the label.
+METRES_OPTIONS = (
+    ("sight", "sight_margin", "sight"),
+    ("stand", "stand_escape", "stand escape"),
+    ("release", "sight_release", "sight release"),
+)
 
 
 def _metres_option(settings: dict[str, str], key: str) -> float:

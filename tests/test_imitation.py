@@ -148,6 +148,11 @@ def test_imitation_config_is_checked_and_named():
     assert stand.env == dataclasses.replace(tangent.env, observer={**tangent.env.observer, "stand_escape": 0.2})
     assert stand.imitation == dataclasses.replace(tangent.imitation, rollout_stand_escape=0.0)
     assert stand.ppo == tangent.ppo and stand.train == tangent.train and stand.eval == tangent.eval
+    # The eighth version (shipped): the seventh's rollouts (so the sixth's weights), acted with the field check.
+    field = train_config.load_config(configs / "mix_dagger_field.toml")
+    assert field.env == dataclasses.replace(stand.env, observer={**stand.env.observer, "field_check": 10})
+    assert field.imitation == dataclasses.replace(stand.imitation, rollout_field_check=0)
+    assert field.ppo == stand.ppo and field.train == stand.train and field.eval == stand.eval
     # The seventh with the sight gate and its release (measured, not shipped): its rollouts, so its weights.
     release = train_config.load_config(configs / "mix_dagger_release.toml")
     released = {**stand.env.observer, "sight_margin": 1.0, "sight_release": 0.5}
@@ -758,7 +763,7 @@ def test_shipped_imitation_models_free_held_out_traps_and_keep_easy_cases():
 
     torch.set_num_threads(1)
     # The third version (mix_dagger), kept for comparison, is held to its losses by the tests below.
-    students = ("mix_dagger_stand", "mix_dagger_path_cancel")
+    students = ("mix_dagger_field", "mix_dagger_path_cancel")
     policies = {name: str(MODELS / name) for name in (*students, "cup3d_dagger", "cup3d_sym_sw9", "mix3d_path_crowd")}
     rows = suite.select_rows(["trap_v", "trap_l", "inside_u", "clutter", "scenario:apf_vs_nf_c",
                               "scenario:single_robot", "scenario:hpf_escape", "trap3d_u",

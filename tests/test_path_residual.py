@@ -192,8 +192,8 @@ def test_a_saved_path_model_acts_by_another_agree_cosine_on_request():
     assert make_policy(specs["a"]).actor.config.path_agree == 1.0
 
 
-def _imitated_weights(observer: ObserverConfig, **changes) -> tuple[dict, ObserverConfig]:
-    """The actor's weights after two short DAgger iterations of the mode loss on ``trap_U`` with ``observer``, and
+def _imitated_weights(observer: ObserverConfig, family: str = "trap_U", **changes) -> tuple[dict, ObserverConfig]:
+    """The actor's weights after two short DAgger iterations of the mode loss on ``family`` with ``observer``, and
     the observer settings the env holds afterwards."""
     import torch as th
     from stable_baselines3 import PPO
@@ -201,7 +201,7 @@ def _imitated_weights(observer: ObserverConfig, **changes) -> tuple[dict, Observ
     from training.imitation import ImitationSection, imitate
 
     th.manual_seed(0)
-    env = _env("trap_U", n_worlds=8, observer=observer)
+    env = _env(family, n_worlds=8, observer=observer)
     model = PPO("MlpPolicy", env, policy_kwargs={"net_arch": [32]}, seed=0, device="cpu")
     section = ImitationSection(teacher="shortest", iterations=2, steps_per_iteration=60, epochs=1, batch_size=512,
                                value_rounds=0, **{"loss": "mode", **changes})  # fmt: skip
@@ -209,14 +209,14 @@ def _imitated_weights(observer: ObserverConfig, **changes) -> tuple[dict, Observ
     return {k: v.clone() for k, v in model.policy.state_dict().items()}, env.observer.config
 
 
-def _assert_rollouts_as_plain(plain: ObserverConfig, own: ObserverConfig, **rollout) -> None:
+def _assert_rollouts_as_plain(plain: ObserverConfig, own: ObserverConfig, family: str = "trap_U", **rollout) -> None:
     """An observer ``own`` rolled out with the setting ``rollout`` ends on the weights of ``plain`` bit for bit and
     keeps its own settings afterwards; rolled out by its own settings, the states and so the weights differ."""
     import torch as th
 
-    plains, _ = _imitated_weights(plain)
-    rolled, after = _imitated_weights(own, **rollout)
-    owns, _ = _imitated_weights(own)
+    plains, _ = _imitated_weights(plain, family)
+    rolled, after = _imitated_weights(own, family, **rollout)
+    owns, _ = _imitated_weights(own, family)
     assert after == own
     assert all(th.equal(plains[k], rolled[k]) for k in plains)
     assert not all(th.equal(plains[k], owns[k]) for k in plains)
@@ -282,6 +282,24 @@ def test_rollouts_without_the_stand_escape_train_the_weights_of_a_model_that_has
     section = ImitationSection(teacher="shortest", iterations=1, steps_per_iteration=5, loss="mode",
                                value_rounds=0, rollout_stand_escape=0.0)  # fmt: skip
     with pytest.raises(ValueError, match="rollout_stand_escape sets the observer's stand escape: it needs the resid"):
+        imitate(model, world, section, seed=0)
+
+
+def test_rollouts_without_the_field_check_train_the_weights_of_a_model_that_has_none():
+    """``imitation.rollout_field_check``: an observer with the field check, rolled out without it, ends on the
+    weights of one that has none, bit for bit, and keeps its own check afterwards; rolled out with its own (on
+    clutter, where the field alone arrives and the check zeroes the residual), the states and so the weights differ.
+    A model without the residual observer is refused by name (bad values: ``tests/test_field_check.py``)."""
+    from stable_baselines3 import PPO
+
+    from training.imitation import ImitationSection, imitate
+
+    _assert_rollouts_as_plain(PATH, dataclasses.replace(PATH, field_check=20), "clutter", rollout_field_check=0)
+    world = _world_env("cup3d", n_worlds=2)
+    model = PPO("MlpPolicy", world, policy_kwargs={"net_arch": [32]}, seed=0, device="cpu")
+    section = ImitationSection(teacher="shortest", iterations=1, steps_per_iteration=5, loss="mode",
+                               value_rounds=0, rollout_field_check=0)  # fmt: skip
+    with pytest.raises(ValueError, match="rollout_field_check sets the observer's field check: it needs the residual"):
         imitate(model, world, section, seed=0)
 
 

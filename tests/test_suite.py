@@ -303,7 +303,7 @@ def test_a_movable_row_runs_its_own_layouts_on_hpf_and_the_others_are_left_out(t
     of the training mixture's hpf components; a registered scenario, the 3-D row and ``inside_u`` (built on tapf's
     attraction cap) cannot move and are left out, by name; a bad field and a selection with nothing movable are
     refused with exit 2. On the held-out V traps the field alone frees a third at most, the shipped residual
-    most (200 seeds: 33.5 % against 96.5 %, ``training/models/suite/hpf/suite.md``)."""
+    most (200 seeds: 33.5 % against 97.0 %, ``training/models/suite/hpf/suite.md``)."""
     from training.mixture import default_field_overrides
 
     row = suite_rows.row_named("trap_v")
@@ -327,15 +327,15 @@ def test_a_movable_row_runs_its_own_layouts_on_hpf_and_the_others_are_left_out(t
     assert "--field must be one of" in capsys.readouterr().err
     assert suite.main(["--field", "hpf", "--rows", "scenario:*", "--out", str(tmp_path / "b")]) == 2
     assert "none of the selected rows can run on it" in capsys.readouterr().err
-    shipped = str(MODEL.parent / "mix_dagger_stand")
-    argv = ["--field", "hpf", "--rows", "trap_v", "--rows", "inside_u", "--policy", f"seventh={shipped}",
+    shipped = str(MODEL.parent / "mix_dagger_field")
+    argv = ["--field", "hpf", "--rows", "trap_v", "--rows", "inside_u", "--policy", f"eighth={shipped}",
             "--baselines", "zero", "--episodes", "16", "--out", str(tmp_path / "c")]  # fmt: skip
     assert suite.main(argv) == 0
     assert "left out 1 rows that cannot move: inside_u" in capsys.readouterr().err
     (only,) = json.loads((tmp_path / "c" / "suite.json").read_text())["rows"]
     assert only["row"] == "trap_v@hpf", only["row"]
-    zero, seventh = only["results"]["zero"]["success"], only["results"]["seventh"]["success"]
-    assert zero <= 0.5 and seventh >= 0.8, (zero, seventh)
+    zero, eighth = only["results"]["zero"]["success"], only["results"]["eighth"]["success"]
+    assert zero <= 0.5 and eighth >= 0.8, (zero, eighth)
 
 
 def test_short_form_of_the_whole_suite_judges_every_row():
@@ -356,16 +356,16 @@ def test_short_form_of_the_whole_suite_judges_every_row():
 
 
 def test_short_form_of_the_whole_suite_with_the_shipped_residual():
-    """The suite's short form (``--short``: 8 episodes a row) on the shipped 2-D residual, the seventh version: it frees
+    """The suite's short form (``--short``: 8 episodes a row) on the shipped 2-D residual, the eighth version: it frees
     most of every 2-D trap row where the field alone frees none, arrives wherever the field alone always does,
     never falls below the field on a registered 2-D scenario, and refuses the 3-D rows."""
     import torch
 
     torch.set_num_threads(1)
-    shipped = MODEL.parent / "mix_dagger_stand"
-    res = suite.run_suite({"seventh": str(shipped)}, episodes=suite.SHORT_EPISODES, baselines=("zero",))
+    shipped = MODEL.parent / "mix_dagger_field"
+    res = suite.run_suite({"eighth": str(shipped)}, episodes=suite.SHORT_EPISODES, baselines=("zero",))
     for row in res["rows"]:
-        name, zero, own = row["row"], row["results"]["zero"], row["results"]["seventh"]
+        name, zero, own = row["row"], row["results"]["zero"], row["results"]["eighth"]
         if row["dim"] == 3:
             assert "refused" in own, name
             continue

@@ -150,6 +150,11 @@ class ImitationSection:
     #: rolls out a model that pushes a standing agent along the nearest obstacle as one that does not, so on the
     #: same weights (``mix_dagger_stand.toml``, the seventh version: the sixth's weights).
     rollout_stand_escape: float | None = None
+    #: With the residual observer: the rollouts' field check (``observer.field_check``, steps; 0 off); the model is
+    #: saved with its own. Unset: its own. As with ``rollout_stand_escape``, only the states visited depend on it:
+    #: 0 rolls out a model that leaves the agents the field alone brings home to the field as one that does not, so
+    #: on the same weights (``mix_dagger_field.toml``, the eighth version: the sixth's weights).
+    rollout_field_check: int | None = None
     #: The share (0-1) of each fitted batch whose observations show the velocity and history blocks as at an
     #: episode's start (zero: no motion yet, no history lived), their labels kept: the teacher's label depends on
     #: the world, not on the agent's past. A student that leans on its own past motion (the copycat problem,
@@ -199,6 +204,8 @@ class ImitationSection:
         if self.rollout_stand_escape is not None:
             require_positive("imitation.rollout_stand_escape", self.rollout_stand_escape, allow_zero=True)
             object.__setattr__(self, "rollout_stand_escape", float(self.rollout_stand_escape))
+        if self.rollout_field_check is not None:
+            require_int("imitation.rollout_field_check", self.rollout_field_check, minimum=0)
         require_int("imitation.replan_every", self.replan_every, minimum=0)
         require_positive("imitation.crop", self.crop, allow_zero=True)
         require_positive("imitation.action_noise", self.action_noise, allow_zero=True)
@@ -342,6 +349,10 @@ def imitate(
         raise ValueError(
             "imitation.rollout_stand_escape sets the observer's stand escape: it needs the residual observer"
         )
+    if cfg.rollout_field_check is not None and not all(env.observer is not None for env in envs):
+        raise ValueError(
+            "imitation.rollout_field_check sets the observer's field check: it needs the residual observer"
+        )
     fresh = fresh_columns(envs) if cfg.fresh_start > 0 else None
     teachers = [Teacher(env, cfg.margin, cfg.replan_every, cfg.teacher, cfg.crop) for env in envs]
     openers: list[Teacher] = []
@@ -378,13 +389,15 @@ def imitate(
     # Drawn only when on, so that a run without it keeps the random stream (and the weights) of earlier versions.
     noise = rng.normal(0.0, cfg.action_noise * bound, (len(obs), data_y.shape[1])) if cfg.action_noise else 0.0
     rows: list[dict[str, Any]] = []
-    # The rollouts' own path rule, opening, sight gate and stand escape; each setter gives back the env's, to restore.
+    # The rollouts' own path rule, opening, sight gate, stand escape and field check; each setter gives back the
+    # env's, to restore.
     restores: list[Callable[[], Any]] = []
     rollout_settings = (
         ("set_path_agree", cfg.rollout_path_agree),
         ("set_opening", cfg.rollout_opening),
         ("set_sight_margin", cfg.rollout_sight_margin),
         ("set_stand_escape", cfg.rollout_stand_escape),
+        ("set_field_check", cfg.rollout_field_check),
     )
     for setter, value in rollout_settings:
         if value is not None:

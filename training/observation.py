@@ -31,7 +31,8 @@ that would not advance: parallel to the direction as the teacher's, or the box's
 where the goal is in clear sight, the field alone; ``opening``: ``tangent`` takes an episode's first direction
 from the range scan, by TangentBug's rule, where the goal is hidden: ``tangent_opening``; ``stand_escape``: where
 an agent stands, held or bouncing in place, the escape push along the nearest obstacle; ``sight_release``: the sight
-gate let go of an agent it holds standing short of its goal). A student regressing ``u``
+gate let go of an agent it holds standing short of its goal; ``field_check``: every few steps, the agents that the
+field alone, imagined forward, brings home act by the field alone: ``training.field_check``). A student regressing ``u``
 on labels that split between two ways round an obstacle averages them into "cancel the field", and stands;
 one that learns the direction moves along whatever direction it picks.
 2-D only (the frame's second axis is the goal direction turned by 90 degrees).
@@ -51,6 +52,7 @@ from swarm_env.geometry import free_distance
 from swarm_env.neighbors import k_nearest
 from swarm_env.sim import SwarmSim
 from swarm_env.validation import require_choice, require_cosine, require_int, require_positive
+from training.field_check import field_arrivals
 from training.path_residual import ACTIONS, AGREE, PUSHES, direction_residual
 
 Array = NDArray[np.float64]
@@ -120,6 +122,10 @@ class ObserverConfig:
     #: lets go of it for the rest of the episode instead of a push (the hpf field rests short of a goal the walls
     #: push at, and the path rule brings the agent across). 0: never.
     sight_release: float = 0.0
+    #: Every this many steps of an episode (from its first), the world is imagined forward to the horizon with every
+    #: residual zero and no noise (``training.field_check.field_arrivals``); until the next check, the agents that
+    #: arrive in it get a zero residual, the field alone (so no stand escape either). 0: off.
+    field_check: int = 0
 
     def __post_init__(self) -> None:
         require_choice("observer.action", self.action, ACTIONS)
@@ -136,6 +142,7 @@ class ObserverConfig:
         object.__setattr__(self, "stand_escape", float(self.stand_escape))
         require_positive("observer.sight_release", self.sight_release, allow_zero=True)
         object.__setattr__(self, "sight_release", float(self.sight_release))
+        require_int("observer.field_check", self.field_check, minimum=0)
         require_choice("observer.opening", self.opening, OPENINGS)
         if self.opening != "policy" and self.action != "path":
             raise ValueError(f"observer.opening = {self.opening!r} needs action = 'path', got {self.action!r}")
@@ -309,6 +316,8 @@ class ResidualObserver:
         # for the episode (``sight_release``).
         self.gated = np.zeros((n_worlds, n_agents), bool)
         self.released = np.zeros((n_worlds, n_agents), bool)
+        # The field check (``field_check``): the agents its last look found the field alone brings home.
+        self.field_home = np.zeros((n_worlds, n_agents), bool)
 
     def reset(self, sim: SwarmSim, worlds: NDArray[np.intp] | None = None) -> None:
         """Start the history of ``worlds`` (all by default) at their current positions."""
@@ -318,7 +327,7 @@ class ResidualObserver:
         self.hist[idx] = sim.pos[idx][:, :, None, :]
         self.age[idx] = 0
         self.push_left[idx], self.hand[idx], self.quiet[idx] = 0, 0.0, 0
-        self.gated[idx], self.released[idx] = False, False
+        self.gated[idx], self.released[idx], self.field_home[idx] = False, False, False
 
     def push(self, sim: SwarmSim) -> None:
         """Record the positions after a step."""
@@ -392,10 +401,21 @@ class ResidualObserver:
         """Actions ``(B, N, 2)`` read in the goal frame, as world residuals within ``+-u_max`` per axis: the
         residual turned to the world, or with ``action = "path"`` the path rule on the normalised direction
         (a zero direction is the goal's; with ``opening = "tangent"``, in worlds at their start, ``tangent_opening``'s
-        where it applies; with ``stand_escape``, the escape push where an agent stands). Call it once a step: it
-        counts the stand escape's pushes."""
+        where it applies; with ``stand_escape``, the escape push where an agent stands; with ``field_check``, zero
+        where the field alone brings the agent home). Call it once a step: it counts the stand escape's pushes and
+        the field check's steps."""
         u = self._policy_residual(sim, a)
-        return self._stand_escape(sim, u) if self.config.stand_escape else u
+        if self.config.field_check:
+            self._check_field(sim)
+        if self.config.stand_escape:
+            u = self._stand_escape(sim, u)
+        return np.where(self.field_home[..., None], 0.0, u) if self.config.field_check else u
+
+    def _check_field(self, sim: SwarmSim) -> None:
+        """Look again, in the worlds whose episode is at a multiple of ``field_check`` steps, which agents the field
+        alone brings home (``field_arrivals``: one imagination of every world)."""
+        if np.any(due := self.age % self.config.field_check == 0):
+            self.field_home = np.where(due[:, None], field_arrivals(sim), self.field_home)
 
     def _policy_residual(self, sim: SwarmSim, a: Array) -> Array:
         """``to_world`` without the stand escape."""
@@ -422,6 +442,8 @@ class ResidualObserver:
         moving = ~sim.arrived
         free = (self.push_left == 0) & (self.quiet >= self.size - 1)  # no push in the last longest lag
         trigger = self.stalled(sim, self.config.stand_escape) & moving & free
+        if self.config.field_check:
+            trigger &= ~self.field_home
         if self.config.sight_release and self.config.sight_margin and np.any(release := trigger & self.gated):
             near = np.sqrt(np.sum((sim.goal - sim.pos) ** 2, axis=-1)) < self.config.sight_release
             release &= near

@@ -216,14 +216,16 @@ def load(path: str | os.PathLike[str]) -> TrainedPolicy:
     ``observer.sight_margin``), ``#opening=tangent`` takes each episode's first direction by TangentBug's rule
     (``observer.opening``), ``#stand=0.2`` pushes an agent that moved less than 0.2 m over the history's longest
     lag along the nearest obstacle (``observer.stand_escape``), ``#release=0.5`` frees an agent from the sight gate
-    where it stands within 0.5 m of its goal (``observer.sight_release``); the weights unchanged."""
+    where it stands within 0.5 m of its goal (``observer.sight_release``), ``#field=10`` looks every 10 steps which
+    agents the field alone, imagined forward, brings home and leaves those to it (``observer.field_check``); the
+    weights unchanged."""
     path, *options = str(path).split("#")
     settings = dict(o.partition("=")[::2] for o in options)
-    unknown_options = sorted(set(settings) - {"blank", "stand", "release", *PATH_OPTIONS})
+    unknown_options = sorted(set(settings) - {"blank", "stand", "release", "field", *PATH_OPTIONS})
     if unknown_options or any("=" not in o for o in options):
         raise ValueError(
             f"{path}: unknown model option(s) {options}; known are #blank=..., #path_agree=..., #path_push=..., "
-            "#sight=..., #opening=..., #stand=... and #release=..."
+            "#sight=..., #opening=..., #stand=..., #release=... and #field=..."
         )
     if len(settings) < len(options):
         raise ValueError(f"{path}: a model option is given twice in {options}")
@@ -241,7 +243,7 @@ def load(path: str | os.PathLike[str]) -> TrainedPolicy:
     model = build_policy(archive)
     observer = observer_of(model)
     if observer is None:
-        if needs_observer := [o for o in ("blank", "stand", "release") if o in settings]:
+        if needs_observer := [o for o in ("blank", "stand", "release", "field") if o in settings]:
             raise ValueError(f"{file}: #{needs_observer[0]}= needs a model trained with the residual observer")
         if archive.spec.action != "path":
             if set(settings) & set(PATH_OPTIONS):
@@ -272,6 +274,9 @@ def load(path: str | os.PathLike[str]) -> TrainedPolicy:
         if key in settings:
             policy.actor.config = observer = dataclasses.replace(observer, **{name: _metres_option(settings, key)})
             policy.name = f"{policy.name} ({label} {getattr(observer, name):g} m)"
+    if "field" in settings:
+        policy.actor.config = observer = dataclasses.replace(observer, field_check=_steps_option(settings, "field"))
+        policy.name = f"{policy.name} (field check every {observer.field_check} steps)"
     if blank:
         names = tuple(blank.split("+"))
         hideable = observer.blank_names()
@@ -299,6 +304,14 @@ def _metres_option(settings: dict[str, str], key: str) -> float:
         return float(settings[key])
     except ValueError:
         raise ValueError(f"#{key}= must be a number (m), got {settings[key]!r}") from None
+
+
+def _steps_option(settings: dict[str, str], key: str) -> int:
+    """The model-path option ``#key=`` as a whole number of steps; the observer settings it goes to check its range."""
+    try:
+        return int(settings[key])
+    except ValueError:
+        raise ValueError(f"#{key}= must be a whole number of steps, got {settings[key]!r}") from None
 
 
 def _agree_option(settings: dict[str, str], default: float) -> float:

@@ -6,7 +6,7 @@
     swarm-train --out runs/cup --resume                 # continue from runs/cup/checkpoints/last.zip
     swarm-train --out runs/cup --resume --total-steps 4000000   # ... and train longer
     swarm-train --backend rllib --env-runners 2 --out runs/cup_rllib   # RLlib PPO on Ray (training.rllib_backend)
-    swarm-train --config training/configs/mix_dagger_stand.toml --out runs/mix_dagger_stand  # DAgger only
+    swarm-train --config training/configs/mix_dagger_field.toml --out runs/mix_dagger_field  # DAgger only
 
 One shared MLP policy acts for every agent of every world (``training.vec_env.SwarmVecEnv``). The run
 folder ``--out`` gets: ``config.toml`` (the full resolved config), ``tb/`` (TensorBoard),

@@ -207,6 +207,13 @@ class SwarmVecEnv(SharedSlotsVecEnv):
             raise ValueError("set_stand_escape needs the residual observer")
         return self._swap_observer("stand_escape", float(reach))
 
+    def set_field_check(self, every: int) -> int:
+        """Every ``every`` steps, leave the agents the field alone brings home to the field (``observer.field_check``;
+        0 off) from now on; returns the one it replaces."""
+        if self.observer is None:
+            raise ValueError("set_field_check needs the residual observer")
+        return self._swap_observer("field_check", every)
+
     def _swap_observer(self, name: str, value: Any) -> Any:
         """Set the observer's setting ``name`` to ``value``; returns the value it replaces."""
         before = getattr(self.observer.config, name)

@@ -345,14 +345,9 @@ def imitate(
             "imitation.rollout_sight_margin sets the observer's sight gate: it needs the residual observer with "
             "action = 'path'"
         )
-    if cfg.rollout_stand_escape is not None and not all(env.observer is not None for env in envs):
-        raise ValueError(
-            "imitation.rollout_stand_escape sets the observer's stand escape: it needs the residual observer"
-        )
-    if cfg.rollout_field_check is not None and not all(env.observer is not None for env in envs):
-        raise ValueError(
-            "imitation.rollout_field_check sets the observer's field check: it needs the residual observer"
-        )
+    for name, what in (("rollout_stand_escape", "stand escape"), ("rollout_field_check", "field check")):
+        if getattr(cfg, name) is not None and not all(env.observer is not None for env in envs):
+            raise ValueError(f"imitation.{name} sets the observer's {what}: it needs the residual observer")
     fresh = fresh_columns(envs) if cfg.fresh_start > 0 else None
     teachers = [Teacher(env, cfg.margin, cfg.replan_every, cfg.teacher, cfg.crop) for env in envs]
     openers: list[Teacher] = []
